@@ -1,0 +1,1 @@
+"""The ``hullscan`` command line."""

@@ -1,0 +1,42 @@
+"""Entry point of the ``hullscan`` console script.
+
+Each command group lives in its own module; heavy imports happen inside the
+commands so ``hullscan --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from . import db as db_cli
+from . import jobs as jobs_cli
+from . import robot as robot_cli
+from . import serve as serve_cli
+
+app = typer.Typer(
+    name="hullscan",
+    help="Robotic NDT inspection of large parts without a digital twin.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(db_cli.app, name="db", help="Database migrations.")
+app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel jobs.")
+app.add_typer(robot_cli.app, name="robot", help="Robot description and tool calibration.")
+serve_cli.register(app)
+
+
+def _add_sim() -> None:
+    from sim.cli import app as sim_app
+
+    app.add_typer(sim_app, name="sim", help="The simulated inspection cell.")
+
+
+_add_sim()
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""What the operator sees: the viser 3D page and the static pages served at ``/``."""
