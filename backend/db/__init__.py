@@ -1,1 +1,1 @@
-"""db stage."""
+"""Persistence: SQLAlchemy 2.0 models, engine/session factory and CRUD helpers."""
