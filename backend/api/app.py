@@ -1,0 +1,68 @@
+"""Application factory: wires settings, database, artifact store and job backend into FastAPI."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from backend import __version__
+from backend.core.settings import Settings, get_settings
+
+from .deps import Services
+from .problems import install_problem_handlers
+from .routes import health
+
+
+def build_services(settings: Settings) -> Services:
+    """Open the database, artifact store and job backend described by ``settings``."""
+    from backend.db.session import make_engine, make_session_factory
+    from backend.jobs.engine import make_backend
+    from backend.storage import ArtifactStore
+
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(settings.resolved_database_url)
+    session_factory = make_session_factory(engine)
+    store = ArtifactStore(settings.resolved_artifact_dir)
+    jobs = make_backend(settings=settings, session_factory=session_factory, store=store)
+    return Services(settings=settings, session_factory=session_factory, store=store, jobs=jobs)
+
+
+def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> FastAPI:
+    """The hullscan REST API.
+
+    Args:
+        settings: Configuration; read from the environment when omitted.
+        start_jobs: Start the job backend (inline workers, heartbeat monitor) with the app.
+    """
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        services = build_services(settings)
+        app.state.services = services
+        if start_jobs:
+            services.jobs.start()
+        try:
+            yield
+        finally:
+            if start_jobs:
+                services.jobs.stop()
+
+    app = FastAPI(
+        title="hullscan",
+        version=__version__,
+        summary="Robotic NDT inspection of large parts without a digital twin",
+        lifespan=lifespan,
+    )
+    install_problem_handlers(app)
+    app.include_router(health.router)
+    _include_resource_routers(app)
+    return app
+
+
+def _include_resource_routers(app: FastAPI) -> None:
+    from .routes import jobs
+
+    app.include_router(jobs.router, prefix="/api/v1")
