@@ -23,16 +23,23 @@ class Settings(BaseSettings):
     database_url: str | None = Field(
         None, description="SQLAlchemy URL; default sqlite:///<data_dir>/hullscan.db."
     )
-    artifact_dir: Path | None = Field(None, description="Artifact store; default <data_dir>/artifacts.")
+    artifact_dir: Path | None = Field(
+        None, description="Artifact store; default <data_dir>/artifacts."
+    )
     max_upload_bytes: int = Field(512 * 1024 * 1024, gt=0, description="Largest artifact accepted.")
 
     job_backend: Literal["inline", "dramatiq"] = Field(
-        "inline", description="inline: worker processes inside `hullscan run`; dramatiq: Redis queue."
+        "inline",
+        description="inline: worker processes inside `hullscan run`; dramatiq: Redis queue.",
     )
-    broker_url: str = Field("redis://127.0.0.1:6379/0", description="Redis URL for queue and events.")
+    broker_url: str = Field(
+        "redis://127.0.0.1:6379/0", description="Redis URL for queue and events."
+    )
     job_workers: int = Field(2, ge=1, le=64, description="Inline worker processes.")
     job_timeout_s: float = Field(3600.0, gt=0, description="Default wall-clock limit of a job.")
-    job_max_attempts: int = Field(2, ge=1, description="Attempts before a job whose worker died fails.")
+    job_max_attempts: int = Field(
+        2, ge=1, description="Attempts before a job whose worker died fails."
+    )
     heartbeat_interval_s: float = Field(2.0, gt=0, description="How often a running job beats.")
     heartbeat_timeout_s: float = Field(15.0, gt=0, description="Silence after which a job is dead.")
 

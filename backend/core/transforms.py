@@ -15,22 +15,22 @@ F64 = NDArray[np.float64]
 
 def make_T(R: ArrayLike, p: ArrayLike) -> F64:
     """Homogeneous transform from rotation (..., 3, 3) and translation (..., 3)."""
-    R = np.asarray(R, dtype=np.float64)
-    p = np.asarray(p, dtype=np.float64)
-    shape = np.broadcast_shapes(R.shape[:-2], p.shape[:-1])
+    R_a = np.asarray(R, dtype=np.float64)
+    p_a = np.asarray(p, dtype=np.float64)
+    shape = np.broadcast_shapes(R_a.shape[:-2], p_a.shape[:-1])
     T = np.zeros((*shape, 4, 4))
-    T[..., :3, :3] = R
-    T[..., :3, 3] = p
+    T[..., :3, :3] = R_a
+    T[..., :3, 3] = p_a
     T[..., 3, 3] = 1.0
     return T
 
 
 def invert_T(T: ArrayLike) -> F64:
     """Inverse of rigid transforms (..., 4, 4) without a general matrix inverse."""
-    T = np.asarray(T, dtype=np.float64)
-    R = T[..., :3, :3]
+    T_a = np.asarray(T, dtype=np.float64)
+    R = T_a[..., :3, :3]
     Rt = np.swapaxes(R, -1, -2)
-    p = T[..., :3, 3]
+    p = T_a[..., :3, 3]
     return make_T(Rt, -np.einsum("...ij,...j->...i", Rt, p))
 
 
@@ -49,11 +49,11 @@ def rotate_vectors(T_a_b: ArrayLike, v_b: ArrayLike) -> F64:
 
 def skew(v: ArrayLike) -> F64:
     """Cross-product matrix (..., 3, 3) of vectors (..., 3)."""
-    v = np.asarray(v, dtype=np.float64)
-    S = np.zeros((*v.shape[:-1], 3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    v_a = np.asarray(v, dtype=np.float64)
+    S = np.zeros((*v_a.shape[:-1], 3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v_a[..., 2], v_a[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v_a[..., 2], -v_a[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v_a[..., 1], v_a[..., 0]
     return S
 
 
@@ -72,11 +72,15 @@ def so3_exp(omega: ArrayLike) -> F64:
 
 def so3_log(R: ArrayLike) -> F64:
     """Rotation vectors (..., 3) [rad] of rotation matrices (..., 3, 3); angle in [0, π]."""
-    R = np.asarray(R, dtype=np.float64)
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    R_a = np.asarray(R, dtype=np.float64)
+    cos = np.clip((np.trace(R_a, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos)
     vee = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        [
+            R_a[..., 2, 1] - R_a[..., 1, 2],
+            R_a[..., 0, 2] - R_a[..., 2, 0],
+            R_a[..., 1, 0] - R_a[..., 0, 1],
+        ],
         axis=-1,
     )
     sin = np.sin(theta)
@@ -87,8 +91,8 @@ def so3_log(R: ArrayLike) -> F64:
     out[regular] = (theta[regular] / (2.0 * sin[regular]))[..., None] * vee[regular]
     out[small] = 0.5 * vee[small]
     if np.any(near_pi):
-        # Near π the antisymmetric part vanishes; recover the axis from R + I.
-        Rp = R[near_pi]
+        # Near π the antisymmetric part vanishes; recover the axis from R_a + I.
+        Rp = R_a[near_pi]
         B = (Rp + np.eye(3)) / 2.0
         idx = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
         axis = B[np.arange(len(idx)), :, idx]
@@ -110,10 +114,10 @@ def quat_wxyz_from_matrix(R: ArrayLike) -> F64:
 
 def matrix_from_quat_wxyz(q: ArrayLike) -> F64:
     """Rotation matrices (..., 3, 3) from quaternions (..., 4) wxyz (normalised here)."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty((*q.shape[:-1], 3, 3))
+    q_a = np.asarray(q, dtype=np.float64)
+    q_a = q_a / np.linalg.norm(q_a, axis=-1, keepdims=True)
+    w, x, y, z = q_a[..., 0], q_a[..., 1], q_a[..., 2], q_a[..., 3]
+    R = np.empty((*q_a.shape[:-1], 3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
     R[..., 0, 1] = 2 * (x * y - z * w)
     R[..., 0, 2] = 2 * (x * z + y * w)
@@ -141,14 +145,14 @@ def rpy_to_matrix(rpy: ArrayLike) -> F64:
 
 def matrix_to_rpy(R: ArrayLike) -> F64:
     """URDF roll-pitch-yaw [rad] of a rotation (3, 3); inverse of :func:`rpy_to_matrix`."""
-    R = np.asarray(R, dtype=np.float64)
-    pitch = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
+    R_a = np.asarray(R, dtype=np.float64)
+    pitch = np.arcsin(np.clip(-R_a[2, 0], -1.0, 1.0))
     if abs(np.cos(pitch)) > 1e-9:
-        roll = np.arctan2(R[2, 1], R[2, 2])
-        yaw = np.arctan2(R[1, 0], R[0, 0])
+        roll = np.arctan2(R_a[2, 1], R_a[2, 2])
+        yaw = np.arctan2(R_a[1, 0], R_a[0, 0])
     else:  # gimbal lock: put everything in yaw
         roll = 0.0
-        yaw = np.arctan2(-R[0, 1], R[1, 1])
+        yaw = np.arctan2(-R_a[0, 1], R_a[1, 1])
     return np.array([roll, pitch, yaw])
 
 
@@ -160,13 +164,13 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) 
         target: Point (3,) the optical axis passes through [m].
         up: World direction that should appear up in the image.
     """
-    eye = np.asarray(eye, dtype=np.float64)
-    z = np.asarray(target, dtype=np.float64) - eye
+    eye_a = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye_a
     z /= np.linalg.norm(z)
-    up = np.asarray(up, dtype=np.float64)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:  # looking along up: pick any perpendicular
+    up_a = np.asarray(up, dtype=np.float64)
+    x = np.cross(z, up_a)
+    if np.linalg.norm(x) < 1e-9:  # looking along up_a: pick any perpendicular
         x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    return make_T(np.stack([x, y, z], axis=1), eye)
+    return make_T(np.stack([x, y, z], axis=1), eye_a)

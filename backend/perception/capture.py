@@ -1,0 +1,210 @@
+"""The capture format (docs/capture-format.md): ``rgb.png``, ``depth.png``, ``camera.json``.
+
+The same format comes from the simulator and from a real camera upload, so it is
+validated strictly here, at the boundary: a truncated PNG, a depth image of the
+wrong dtype or size, non-positive intrinsics or a non-rigid pose are rejected
+with an error naming the field.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from backend.core.errors import InvalidInputError
+from backend.hardware import CameraIntrinsics
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+CAPTURE_FILES = ("rgb.png", "depth.png", "camera.json")
+
+
+class CaptureError(InvalidInputError):
+    """A capture is malformed; ``field`` names the file or key that is wrong."""
+
+
+Matrix4 = list[list[float]]
+
+
+class CameraFile(BaseModel):
+    """Schema of ``camera.json``."""
+
+    model_config = ConfigDict(extra="allow")
+
+    width: int = Field(gt=0, le=16384)
+    height: int = Field(gt=0, le=16384)
+    K: list[list[float]]
+    depth_scale: float = Field(gt=0, le=1.0, description="Metres per depth unit.")
+    T_base_camera: Matrix4
+    T_base_flange: Matrix4 | None = None
+    joint_positions: list[float] | None = None
+    scene: str | None = None
+    station: int | None = None
+
+    @field_validator("K")
+    @classmethod
+    def _check_K(cls, K: list[list[float]]) -> list[list[float]]:
+        a = np.asarray(K, dtype=float)
+        if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+            raise ValueError("must be a finite 3x3 matrix")
+        if a[0, 0] <= 0 or a[1, 1] <= 0:
+            raise ValueError(f"focal lengths fx, fy must be > 0 (got {a[0, 0]}, {a[1, 1]})")
+        if not np.allclose(a[2], [0.0, 0.0, 1.0]) or abs(a[1, 0]) > 0:
+            raise ValueError("must be upper triangular with last row [0, 0, 1]")
+        return K
+
+    @field_validator("T_base_camera", "T_base_flange")
+    @classmethod
+    def _check_rigid(cls, T: Matrix4 | None) -> Matrix4 | None:
+        if T is None:
+            return T
+        a = np.asarray(T, dtype=float)
+        if a.shape != (4, 4) or not np.all(np.isfinite(a)):
+            raise ValueError("must be a finite 4x4 matrix")
+        R = a[:3, :3]
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ValueError("rotation part is not a proper rotation matrix")
+        if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0]):
+            raise ValueError("last row must be [0, 0, 0, 1]")
+        return T
+
+    @field_validator("joint_positions")
+    @classmethod
+    def _check_q(cls, q: list[float] | None) -> list[float] | None:
+        if q is not None and (len(q) != 6 or not np.all(np.isfinite(q))):
+            raise ValueError("must be 6 finite joint angles [rad]")
+        return q
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One validated RGB-D capture.
+
+    Attributes:
+        rgb: (H, W, 3) uint8 colour image.
+        depth_m: (H, W) float32 depth along the optical axis [m]; 0 where no data.
+        intrinsics: Camera matrix and image size.
+        depth_scale: Metres per unit of the stored 16-bit depth.
+        T_base_camera: (4, 4) camera pose in the robot base frame.
+        T_base_flange: (4, 4) flange pose at capture, if known.
+        joint_positions: (6,) robot configuration at capture [rad], if known.
+        meta: The remaining ``camera.json`` keys (scene, station, ...).
+    """
+
+    rgb: NDArray[np.uint8]
+    depth_m: NDArray[np.float32]
+    intrinsics: CameraIntrinsics
+    depth_scale: float
+    T_base_camera: NDArray[np.float64]
+    T_base_flange: NDArray[np.float64] | None
+    joint_positions: NDArray[np.float64] | None
+    meta: dict[str, Any]
+
+
+def _decode_png(data: bytes, field: str) -> NDArray[Any]:
+    from PIL import Image
+
+    if not data.startswith(PNG_SIGNATURE):
+        raise CaptureError(f"{field} is not a PNG file (bad signature)", field=field)
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            img.load()  # forces a full decode: a truncated file raises here
+            if img.mode in ("I;16", "I;16B", "I;16L"):
+                return np.asarray(img, dtype=np.uint16)
+            if img.mode == "I":
+                return np.asarray(img, dtype=np.int32)
+            return np.asarray(img)
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise CaptureError(f"{field} could not be decoded: {exc}", field=field) from exc
+
+
+def parse_camera_json(data: bytes | str | dict[str, Any]) -> CameraFile:
+    """Validate ``camera.json`` content."""
+    try:
+        obj = json.loads(data) if isinstance(data, bytes | str) else data
+    except json.JSONDecodeError as exc:
+        raise CaptureError(f"camera.json is not valid JSON: {exc}", field="camera.json") from exc
+    try:
+        return CameraFile.model_validate(obj)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"])
+        raise CaptureError(f"camera.json.{loc}: {err['msg']}", field=f"camera.json.{loc}") from exc
+
+
+def parse_capture(
+    *, rgb_png: bytes, depth_png: bytes, camera_json: bytes | str | dict[str, Any]
+) -> Capture:
+    """Decode and validate the three files of a capture.
+
+    Raises:
+        CaptureError: naming the file or key that is wrong.
+    """
+    cam = parse_camera_json(camera_json)
+    rgb = _decode_png(rgb_png, "rgb.png")
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] not in (3, 4):
+        raise CaptureError(
+            f"rgb.png must be 8-bit RGB, got dtype {rgb.dtype} shape {rgb.shape}", field="rgb.png"
+        )
+    rgb = np.ascontiguousarray(rgb[..., :3])
+    depth = _decode_png(depth_png, "depth.png")
+    if depth.ndim != 2 or depth.dtype not in (np.uint16, np.int32):
+        raise CaptureError(
+            f"depth.png must be single-channel 16-bit, got dtype {depth.dtype} shape {depth.shape}",
+            field="depth.png",
+        )
+    if depth.dtype == np.int32 and (depth.min() < 0 or depth.max() > 65535):
+        raise CaptureError("depth.png values must fit in 16 bits", field="depth.png")
+    size = (cam.height, cam.width)
+    for name, img in (("rgb.png", rgb), ("depth.png", depth)):
+        if img.shape[:2] != size:
+            raise CaptureError(
+                f"{name} is {img.shape[1]}x{img.shape[0]} px but camera.json says "
+                f"{cam.width}x{cam.height}",
+                field=name,
+            )
+    K = np.asarray(cam.K, dtype=np.float64)
+    if not (0 <= K[0, 2] <= cam.width and 0 <= K[1, 2] <= cam.height):
+        raise CaptureError(
+            "camera.json.K: principal point lies outside the image", field="camera.json.K"
+        )
+    extra = cam.model_dump(
+        exclude={
+            "width",
+            "height",
+            "K",
+            "depth_scale",
+            "T_base_camera",
+            "T_base_flange",
+            "joint_positions",
+        }
+    )
+    return Capture(
+        rgb=rgb,
+        depth_m=(depth.astype(np.float32) * np.float32(cam.depth_scale)),
+        intrinsics=CameraIntrinsics(width=cam.width, height=cam.height, K=K),
+        depth_scale=cam.depth_scale,
+        T_base_camera=np.asarray(cam.T_base_camera, dtype=np.float64),
+        T_base_flange=None if cam.T_base_flange is None else np.asarray(cam.T_base_flange),
+        joint_positions=None if cam.joint_positions is None else np.asarray(cam.joint_positions),
+        meta=extra,
+    )
+
+
+def load_capture(directory: str | Path) -> Capture:
+    """Read a capture directory (``rgb.png``, ``depth.png``, ``camera.json``)."""
+    d = Path(directory)
+    for name in CAPTURE_FILES:
+        if not (d / name).is_file():
+            raise CaptureError(f"capture directory {d} has no {name}", field=name)
+    return parse_capture(
+        rgb_png=(d / "rgb.png").read_bytes(),
+        depth_png=(d / "depth.png").read_bytes(),
+        camera_json=(d / "camera.json").read_bytes(),
+    )

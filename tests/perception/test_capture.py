@@ -1,0 +1,103 @@
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from backend.perception import CaptureError, load_capture, parse_capture
+
+
+def _png(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(arr).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def make_capture_files(w: int = 64, h: int = 48) -> dict[str, bytes]:
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+    depth = np.full((h, w), 5000, dtype=np.uint16)  # 0.5 m at 100 µm units
+    depth[0, 0] = 0
+    cam = {
+        "width": w,
+        "height": h,
+        "K": [[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]],
+        "depth_scale": 1e-4,
+        "T_base_camera": np.eye(4).tolist(),
+        "T_base_flange": np.eye(4).tolist(),
+        "joint_positions": [0.0] * 6,
+        "scene": "test",
+        "station": 0,
+    }
+    return {"rgb_png": _png(rgb), "depth_png": _png(depth), "camera_json": json.dumps(cam).encode()}
+
+
+def test_parse_valid_capture() -> None:
+    cap = parse_capture(**make_capture_files())
+    assert cap.rgb.shape == (48, 64, 3) and cap.rgb.dtype == np.uint8
+    assert cap.depth_m.dtype == np.float32
+    assert cap.depth_m[1, 1] == pytest.approx(0.5)
+    assert cap.depth_m[0, 0] == 0.0
+    assert cap.meta["scene"] == "test"
+
+
+def test_truncated_png_rejected() -> None:
+    files = make_capture_files()
+    files["rgb_png"] = files["rgb_png"][: len(files["rgb_png"]) // 2]
+    with pytest.raises(CaptureError, match=r"rgb\.png could not be decoded") as e:
+        parse_capture(**files)
+    assert e.value.field == "rgb.png"
+
+
+def test_depth_wrong_dtype_rejected() -> None:
+    files = make_capture_files()
+    files["depth_png"] = _png(np.zeros((48, 64), dtype=np.uint8))
+    with pytest.raises(CaptureError, match="single-channel 16-bit"):
+        parse_capture(**files)
+
+
+def test_depth_wrong_size_rejected() -> None:
+    files = make_capture_files()
+    files["depth_png"] = _png(np.zeros((40, 64), dtype=np.uint16))
+    with pytest.raises(CaptureError, match=r"depth\.png is 64x40 px but camera\.json says 64x48"):
+        parse_capture(**files)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("K", [[0.0, 0, 32], [0, 50.0, 24], [0, 0, 1]], "fx, fy must be > 0"),
+        ("K", [[50.0, 0, 32], [0, -1.0, 24], [0, 0, 1]], "fx, fy must be > 0"),
+        ("depth_scale", 0.0, "greater than 0"),
+        ("width", -5, "greater than 0"),
+        ("T_base_camera", (2 * np.eye(4)).tolist(), "proper rotation"),
+        ("joint_positions", [0.0] * 5, "6 finite joint angles"),
+    ],
+)
+def test_bad_camera_json_names_field(key: str, value: object, message: str) -> None:
+    files = make_capture_files()
+    cam = json.loads(files["camera_json"])
+    cam[key] = value
+    files["camera_json"] = json.dumps(cam).encode()
+    with pytest.raises(CaptureError, match=message) as e:
+        parse_capture(**files)
+    assert e.value.field is not None and e.value.field.startswith(f"camera.json.{key}")
+
+
+def test_not_json_rejected() -> None:
+    files = make_capture_files()
+    files["camera_json"] = b"{not json"
+    with pytest.raises(CaptureError, match="not valid JSON"):
+        parse_capture(**files)
+
+
+def test_load_capture_missing_file(tmp_path: Path) -> None:
+    files = make_capture_files()
+    (tmp_path / "rgb.png").write_bytes(files["rgb_png"])
+    (tmp_path / "camera.json").write_bytes(files["camera_json"])
+    with pytest.raises(CaptureError, match=r"has no depth\.png"):
+        load_capture(tmp_path)
+    (tmp_path / "depth.png").write_bytes(files["depth_png"])
+    assert load_capture(tmp_path).intrinsics.width == 64
