@@ -1,9 +1,71 @@
-"""`hullscan run` and `hullscan worker`: the long-running processes."""
+"""`hullscan run`: the API, the 3D viewer and (inline mode) the job workers in one command."""
 
 from __future__ import annotations
 
+import logging
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+
+log = logging.getLogger("hullscan")
+
+
+def _settings(**overrides: Any) -> Any:
+    from backend.core.settings import Settings
+
+    return Settings(**{k: v for k, v in overrides.items() if v is not None})
+
+
+def run(
+    host: Annotated[str | None, typer.Option(help="API bind address [default 127.0.0.1].")] = None,
+    port: Annotated[int | None, typer.Option(help="API port [default 8000].")] = None,
+    viewer_port: Annotated[int | None, typer.Option(help="3D viewer port [default 8080].")] = None,
+    data_dir: Annotated[
+        Path | None, typer.Option(help="SQLite file and artifacts [default ./data].")
+    ] = None,
+    viewer: Annotated[bool, typer.Option(help="Start the 3D operator viewer.")] = True,
+    log_level: Annotated[str, typer.Option(help="uvicorn log level.")] = "info",
+) -> None:
+    """Serve the REST API (with the job workers) and the 3D operator viewer.
+
+    On the embedded defaults this is a complete cell: SQLite under ./data, an
+    in-process pool of worker processes and the simulated UR10e cell.
+    """
+    import uvicorn
+
+    from backend.api import create_app
+    from backend.db.migrate import upgrade
+
+    settings = _settings(api_host=host, api_port=port, viewer_port=viewer_port, data_dir=data_dir)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    upgrade(settings.resolved_database_url)
+    viewer_handle = None
+    if viewer:
+        from frontend.viewer import start_viewer
+
+        viewer_handle = start_viewer(settings)
+    api = f"http://{settings.api_host}:{settings.api_port}"
+    typer.echo(f"hullscan API     {api}  (OpenAPI at {api}/docs)")
+    if viewer_handle is not None:
+        typer.echo(f"hullscan viewer  http://{settings.viewer_host}:{settings.viewer_port}")
+    typer.echo(f"database         {settings.resolved_database_url}")
+    typer.echo(f"job backend      {settings.job_backend}")
+    try:
+        uvicorn.run(
+            create_app(settings),
+            host=settings.api_host,
+            port=settings.api_port,
+            log_level=log_level,
+        )
+    finally:
+        if viewer_handle is not None:
+            viewer_handle.stop()
 
 
 def register(app: typer.Typer) -> None:
     """Attach the server commands to the root app."""
+    app.command("run")(run)

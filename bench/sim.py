@@ -1,0 +1,43 @@
+"""Simulated-cell benchmark: capture time, physics real-time factor, batched IK throughput.
+
+Run: ``.venv/bin/python -m bench.sim``. Prints a table and writes bench/results/sim.json.
+Each section compares against a baseline in the same run where one exists (goal in brackets).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def main() -> None:
+    from bench import capture, ik, physics
+
+    sections: dict[str, dict[str, Any]] = {}
+    for name, mod in (("capture", capture), ("physics", physics), ("ik", ik)):
+        print(f"== {name}")
+        sections[name] = mod.run()
+    print()
+    print(f"{'metric':<48}{'value':>14}  goal")
+    rows = [
+        ("capture 1280x720 [s]", sections["capture"].get("capture_s"), "<= 0.5"),
+        (
+            "physics real-time factor, probe in contact",
+            sections["physics"].get("real_time_factor"),
+            ">= 10",
+        ),
+        ("batched IK [poses/s]", sections["ik"].get("batched_poses_per_s"), ">= 100000"),
+        ("batched IK / per-pose loop [ratio]", sections["ik"].get("speedup"), ""),
+    ]
+    for label, value, goal in rows:
+        text = "n/a" if value is None else f"{value:,.3f}" if value < 100 else f"{value:,.0f}"
+        print(f"{label:<48}{text:>14}  {goal}")
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "sim.json").write_text(json.dumps(sections, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()
