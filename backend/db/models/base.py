@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import uuid
 from datetime import UTC, datetime
+from typing import Any, ClassVar
 
 import sqlalchemy as sa
+from sqlalchemy import event
 from sqlalchemy.orm import DeclarativeBase
+from sqlalchemy.orm.attributes import set_committed_value
 
 # Explicit constraint names so Alembic migrations are identical on SQLite and PostgreSQL.
 NAMING_CONVENTION = {
@@ -17,10 +20,45 @@ NAMING_CONVENTION = {
     "pk": "pk_%(table_name)s",
 }
 
+DIGEST_LENGTH = 64
+"""Length of an artifact reference: a sha256 digest as lowercase hex."""
+
+
+class UtcDateTime(sa.types.TypeDecorator[datetime]):
+    """A ``TIMESTAMP WITH TIME ZONE`` that always comes back timezone-aware in UTC.
+
+    PostgreSQL keeps the offset itself; SQLite has no time zones, so values are stored as
+    naive UTC and marked UTC again when read. Naive datetimes handed in are taken as UTC.
+    """
+
+    impl = sa.DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: sa.Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            value = value.replace(tzinfo=UTC)
+        value = value.astimezone(UTC)
+        return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
+
+    def process_result_value(self, value: Any, dialect: sa.Dialect) -> datetime | None:
+        return _as_utc(value)
+
+
+def _as_utc(value: Any) -> Any:
+    if isinstance(value, datetime):
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+    return value
+
 
 class Base(DeclarativeBase):
     metadata = sa.MetaData(naming_convention=NAMING_CONVENTION)
-    type_annotation_map = {dict: sa.JSON, list: sa.JSON}
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        dict: sa.JSON,
+        list: sa.JSON,
+        datetime: UtcDateTime,
+    }
 
 
 def new_id() -> str:
@@ -31,3 +69,31 @@ def new_id() -> str:
 def utcnow() -> datetime:
     """Timezone-aware current UTC time."""
     return datetime.now(UTC)
+
+
+@event.listens_for(Base, "load", propagate=True)
+def _aware_on_load(target: Any, _context: Any) -> None:
+    _make_aware(target, None)
+
+
+@event.listens_for(Base, "refresh", propagate=True)
+def _aware_on_refresh(target: Any, _context: Any, attrs: Any) -> None:
+    _make_aware(target, attrs)
+
+
+def _make_aware(target: Any, attrs: Any) -> None:
+    """Mark naive datetimes of ``DateTime(timezone=True)`` columns as UTC after a load.
+
+    Covers models that declare plain ``sa.DateTime(timezone=True)`` (the job table) on
+    SQLite, which returns such columns naive; :class:`UtcDateTime` columns are already aware.
+    """
+    mapper = sa.inspect(type(target))
+    state = sa.inspect(target)
+    for prop in mapper.column_attrs:
+        if attrs is not None and prop.key not in attrs:
+            continue
+        col_type = prop.columns[0].type
+        if isinstance(col_type, sa.DateTime) and col_type.timezone:
+            value = state.dict.get(prop.key)
+            if isinstance(value, datetime) and value.tzinfo is None:
+                set_committed_value(target, prop.key, value.replace(tzinfo=UTC))
