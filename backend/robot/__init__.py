@@ -24,6 +24,7 @@ from .ik import wrap_to_pi as wrap_to_pi
 from .kinematics import RobotModel as RobotModel
 from .kinematics import fk as fk
 from .kinematics import link_poses as link_poses
+from .mjcf import mjcf_string as mjcf_string
 from .tool import ToolBox as ToolBox
 from .tool import ToolCalibration as ToolCalibration
 from .tool import load_tool_calibration as load_tool_calibration
