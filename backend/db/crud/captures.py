@@ -1,0 +1,130 @@
+"""RGB-D captures."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from datetime import datetime
+from typing import Any
+
+import sqlalchemy as sa
+from numpy.typing import ArrayLike
+from sqlalchemy.orm import Session
+
+from ..errors import InvalidRecordError
+from ..models import Capture, CaptureSource, InspectionSession, Part, Station
+from ._common import (
+    float_list,
+    get_or_raise,
+    intrinsics_json,
+    page,
+    pose_json,
+    require_artifacts,
+    same_or_conflict,
+)
+
+
+def create_capture(
+    session: Session,
+    *,
+    rgb_digest: str,
+    intrinsics: Mapping[str, Any],
+    source: CaptureSource | str,
+    depth_digest: str | None = None,
+    depth_scale_m: float | None = None,
+    session_id: str | None = None,
+    station_id: str | None = None,
+    part_id: str | None = None,
+    T_base_camera: ArrayLike | None = None,
+    T_base_flange: ArrayLike | None = None,
+    joint_positions: Iterable[float] | None = None,
+    scene: str | None = None,
+    captured_at: datetime | None = None,
+) -> Capture:
+    """Record one RGB-D shot whose images are already registered artifacts.
+
+    ``session_id`` is taken from the station and ``part_id`` from the session when not given.
+
+    Args:
+        rgb_digest: Colour image artifact.
+        intrinsics: ``{width, height, fx, fy, cx, cy}`` in [px], optional ``distortion``.
+        source: ``"upload"`` or ``"simulator"``.
+        depth_digest: 16-bit depth PNG artifact; needs ``depth_scale_m`` [m per unit].
+        T_base_camera: Optical camera frame in the base frame, (4, 4) [m].
+        T_base_flange: Flange pose in the base frame at capture time, (4, 4) [m].
+        joint_positions: Joint angles in [rad], shape (n_joints,).
+        scene: Simulator scene name.
+
+    Raises:
+        RecordNotFoundError: A referenced row or artifact does not exist.
+        RecordConflictError: The given ids contradict each other (station of another session).
+        InvalidRecordError: A malformed value.
+    """
+    try:
+        source = CaptureSource(source)
+    except ValueError:
+        raise InvalidRecordError(
+            f"capture source must be one of {[s.value for s in CaptureSource]}, got {source!r}",
+            field="source",
+        ) from None
+    if depth_digest is not None and (depth_scale_m is None or not depth_scale_m > 0):
+        raise InvalidRecordError(
+            "a depth image needs depth_scale_m > 0 (metres per depth unit)", field="depth_scale_m"
+        )
+    require_artifacts(session, {"rgb_digest": rgb_digest, "depth_digest": depth_digest})
+    if station_id is not None:
+        station = get_or_raise(session, Station, station_id, what="station")
+        session_id = same_or_conflict(
+            session_id, station.session_id, field="session_id", source=f"station {station_id}"
+        )
+    if session_id is not None:
+        insp = get_or_raise(session, InspectionSession, session_id, what="session")
+        part_id = same_or_conflict(
+            part_id, insp.part_id, field="part_id", source=f"session {session_id}"
+        )
+    if part_id is not None:
+        get_or_raise(session, Part, part_id, what="part")
+    row = Capture(
+        session_id=session_id,
+        station_id=station_id,
+        part_id=part_id,
+        rgb_digest=rgb_digest,
+        depth_digest=depth_digest,
+        depth_scale_m=depth_scale_m,
+        intrinsics=intrinsics_json(intrinsics),
+        T_base_camera=pose_json(T_base_camera, field="T_base_camera"),
+        T_base_flange=pose_json(T_base_flange, field="T_base_flange"),
+        joint_positions=float_list(joint_positions, field="joint_positions"),
+        source=source,
+        scene=scene,
+    )
+    if captured_at is not None:
+        row.captured_at = captured_at
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_capture(session: Session, *, capture_id: str) -> Capture:
+    """The capture ``capture_id``; raises ``RecordNotFoundError``."""
+    return get_or_raise(session, Capture, capture_id, what="capture")
+
+
+def list_captures(
+    session: Session,
+    *,
+    session_id: str | None = None,
+    station_id: str | None = None,
+    part_id: str | None = None,
+    offset: int = 0,
+    limit: int = 100,
+) -> tuple[list[Capture], int]:
+    """Captures, newest first, filtered by any of session, station and part."""
+    stmt = sa.select(Capture)
+    if session_id is not None:
+        stmt = stmt.where(Capture.session_id == session_id)
+    if station_id is not None:
+        stmt = stmt.where(Capture.station_id == station_id)
+    if part_id is not None:
+        stmt = stmt.where(Capture.part_id == part_id)
+    stmt = stmt.order_by(Capture.captured_at.desc(), Capture.id)
+    return page(session, stmt, offset=offset, limit=limit)
