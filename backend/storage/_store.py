@@ -23,7 +23,10 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
+
+if TYPE_CHECKING:
+    from backend.core.settings import Settings
 
 from ._errors import ArtifactNotFoundError, ArtifactTooLargeError, InvalidDigestError
 
@@ -87,6 +90,15 @@ class ArtifactStore:
         self._tmp = self.root / ".tmp"
         self._tmp.mkdir(parents=True, exist_ok=True)
         self.removed_temp_files = self.clean_temp_files()
+
+    @classmethod
+    def from_settings(cls, settings: Settings | None = None) -> ArtifactStore:
+        """The store at ``settings.artifact_dir`` limited to ``settings.max_upload_bytes``."""
+        if settings is None:
+            from backend.core.settings import get_settings
+
+            settings = get_settings()
+        return cls(settings.resolved_artifact_dir, max_bytes=settings.max_upload_bytes)
 
     def __repr__(self) -> str:
         return f"ArtifactStore({str(self.root)!r})"

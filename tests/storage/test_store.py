@@ -202,3 +202,12 @@ def test_leftover_temp_files_cleaned_on_open(tmp_path: Path) -> None:
 def test_artifact_files_are_read_only(store: ArtifactStore) -> None:
     info = store.put_bytes(b"immutable")
     assert store.path(info.digest).stat().st_mode & 0o222 == 0
+
+
+def test_from_settings(tmp_path: Path) -> None:
+    from backend.core.settings import Settings
+
+    store = ArtifactStore.from_settings(Settings(data_dir=tmp_path, max_upload_bytes=8))
+    assert store.root == tmp_path / "artifacts"
+    with pytest.raises(ArtifactTooLargeError, match="8 bytes"):
+        store.put_bytes(b"123456789")
