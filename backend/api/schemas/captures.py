@@ -1,0 +1,53 @@
+"""Schemas of the captures resource."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class CapturePublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: str
+    source: str
+    scene: str | None
+    part_id: str | None
+    session_id: str | None
+    station_id: str | None
+    rgb_digest: str
+    depth_digest: str | None
+    depth_scale_m: float | None
+    intrinsics: dict[str, Any]
+    T_base_camera: list[Any] | None
+    T_base_flange: list[Any] | None
+    joint_positions: list[float] | None
+    captured_at: datetime
+
+
+class CapturesPublic(BaseModel):
+    data: list[CapturePublic]
+    count: int
+
+
+class SimulatedCaptureCreate(BaseModel):
+    """Ask the simulated cell for a capture (runs as a ``sim.capture`` job)."""
+
+    scene: str = Field(min_length=1, description="Built-in scene name or a scene file path.")
+    station: int = Field(0, ge=0)
+    look_at: list[float] | None = Field(
+        None, min_length=3, max_length=3, description="Target in the station's base frame [m]."
+    )
+    distance: float | None = Field(None, gt=0.25, le=3.0, description="Stand-off [m].")
+    seed: int = 0
+    part_id: str | None = None
+    session_id: str | None = None
+
+
+class ArtifactPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    digest: str
+    size_bytes: int
+    media_type: str
+    original_name: str | None

@@ -1,0 +1,75 @@
+"""Schemas of the jobs resource: ``JobCreate``, ``JobPublic``, ``JobsPublic``, kinds."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from backend.db.models import JobState
+
+
+class JobCreate(BaseModel):
+    """Body of ``POST /api/v1/jobs``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: str = Field(..., min_length=1, max_length=64, examples=["selftest.sleep"])
+    params: dict[str, Any] = Field(default_factory=dict, examples=[{"seconds": 2, "steps": 10}])
+    part_id: str | None = Field(None, max_length=32)
+    timeout_s: float | None = Field(None, gt=0, description="Wall-clock limit in [s].")
+
+
+class JobPublic(BaseModel):
+    """A job as clients see it. Times are UTC."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: str
+    kind: str
+    params: dict[str, Any]
+    state: JobState
+    progress: float = Field(description="Fraction done in [0, 1].")
+    stage: str | None
+    message: str | None
+    attempts: int
+    max_attempts: int
+    timeout_s: float | None
+    cancel_requested: bool
+    result: dict[str, Any] | None
+    error: str | None
+    worker_id: str | None
+    part_id: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    heartbeat_at: datetime | None
+
+    @field_validator("created_at", "started_at", "finished_at", "heartbeat_at")
+    @classmethod
+    def _utc(cls, value: datetime | None) -> datetime | None:
+        # SQLite returns naive datetimes; every stored time is UTC.
+        if value is not None and value.tzinfo is None:
+            return value.replace(tzinfo=UTC)
+        return value
+
+
+class JobsPublic(BaseModel):
+    """A page of jobs and the number of all matches."""
+
+    data: list[JobPublic]
+    count: int
+
+
+class JobKindPublic(BaseModel):
+    """A registered job kind and the JSON schema of its params."""
+
+    name: str
+    description: str
+    params_schema: dict[str, Any]
+
+
+class JobKindsPublic(BaseModel):
+    data: list[JobKindPublic]
+    count: int

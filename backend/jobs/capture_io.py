@@ -1,0 +1,110 @@
+"""Captures between the capture format, the artifact store and the captures table.
+
+Used by the upload route and by jobs that create (``sim.capture``) or read
+(``plan``) captures, so both paths validate and persist exactly the same way.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from backend.db import crud
+from backend.db.models.capture import Capture as CaptureRow
+from backend.perception.capture import Capture, parse_capture
+from backend.storage import ArtifactStore
+
+
+def save_capture_files(
+    session: Session,
+    store: ArtifactStore,
+    *,
+    rgb_png: bytes,
+    depth_png: bytes,
+    camera_json: bytes,
+    source: str,
+    part_id: str | None = None,
+    session_id: str | None = None,
+    station_id: str | None = None,
+) -> CaptureRow:
+    """Validate a capture's three files, store them and insert the capture row.
+
+    Everything is validated before anything is written; the row and its artifact rows are
+    flushed in the caller's transaction (so a later failure rolls them back together).
+
+    Raises:
+        CaptureError: A file is malformed (names the file or key).
+        RecordNotFoundError: ``part_id``/``session_id``/``station_id`` does not exist.
+    """
+    capture = parse_capture(rgb_png=rgb_png, depth_png=depth_png, camera_json=camera_json)
+    digests = {}
+    for name, data, media in (
+        ("rgb.png", rgb_png, "image/png"),
+        ("depth.png", depth_png, "image/png"),
+        ("camera.json", camera_json, "application/json"),
+    ):
+        info = store.put_bytes(data)
+        crud.register_artifact(session, info=info, media_type=media, original_name=name)
+        digests[name] = info.digest
+    K = capture.intrinsics.K
+    meta: dict[str, Any] = capture.meta
+    return crud.create_capture(
+        session,
+        rgb_digest=digests["rgb.png"],
+        depth_digest=digests["depth.png"],
+        depth_scale_m=capture.depth_scale,
+        intrinsics={
+            "width": capture.intrinsics.width,
+            "height": capture.intrinsics.height,
+            "fx": float(K[0, 0]),
+            "fy": float(K[1, 1]),
+            "cx": float(K[0, 2]),
+            "cy": float(K[1, 2]),
+            "camera_json_digest": digests["camera.json"],
+        },
+        source=source,
+        part_id=part_id,
+        session_id=session_id,
+        station_id=station_id,
+        T_base_camera=capture.T_base_camera,
+        T_base_flange=capture.T_base_flange,
+        joint_positions=None if capture.joint_positions is None else capture.joint_positions,
+        scene=meta.get("scene") if isinstance(meta.get("scene"), str) else None,
+    )
+
+
+def capture_files(session: Session, store: ArtifactStore, *, capture_id: str) -> dict[str, bytes]:
+    """The capture's files in the capture format (``rgb.png``, ``depth.png``, ``camera.json``)."""
+    row = crud.get_capture(session, capture_id=capture_id)
+    files = {"rgb.png": store.read_bytes(row.rgb_digest)}
+    if row.depth_digest is not None:
+        files["depth.png"] = store.read_bytes(row.depth_digest)
+    cam_digest = row.intrinsics.get("camera_json_digest")
+    if isinstance(cam_digest, str):
+        files["camera.json"] = store.read_bytes(cam_digest)
+    else:
+        intr = row.intrinsics
+        K = [[intr["fx"], 0.0, intr["cx"]], [0.0, intr["fy"], intr["cy"]], [0.0, 0.0, 1.0]]
+        cam = {
+            "width": intr["width"],
+            "height": intr["height"],
+            "K": K,
+            "depth_scale": row.depth_scale_m,
+            "T_base_camera": row.T_base_camera or np.eye(4).tolist(),
+            "T_base_flange": row.T_base_flange,
+            "joint_positions": row.joint_positions,
+            "scene": row.scene,
+        }
+        files["camera.json"] = json.dumps(cam).encode()
+    return files
+
+
+def load_capture(session: Session, store: ArtifactStore, *, capture_id: str) -> Capture:
+    """The validated :class:`~backend.perception.capture.Capture` of a stored capture."""
+    files = capture_files(session, store, capture_id=capture_id)
+    return parse_capture(
+        rgb_png=files["rgb.png"], depth_png=files["depth.png"], camera_json=files["camera.json"]
+    )
