@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import sqlalchemy as sa
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from ..errors import InvalidRecordError, RecordConflictError, RecordNotFoundError
 from ..models import Part, QrMarker
@@ -92,7 +92,7 @@ def list_parts(
     Returns:
         ``(parts, count)`` where ``count`` is the number of matches over all pages.
     """
-    stmt = sa.select(Part)
+    stmt = sa.select(Part).options(selectinload(Part.markers))
     if search:
         pattern = like_pattern(search)
         by_marker = sa.exists().where(
