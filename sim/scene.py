@@ -140,8 +140,14 @@ class FloorModel(_Model):
 
 
 class StationModel(_Model):
+    """A robot base pose ``T_part_base`` and the default camera view from it."""
+
     name: str
     pose: Pose
+    look_at: Vec3 | None = Field(
+        None, description="Point (part frame) the default capture looks at [m]."
+    )
+    distance: float = Field(0.6, gt=0.2, le=1.5, description="Default camera stand-off [m].")
 
 
 class CameraModel(_Model):

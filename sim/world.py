@@ -81,7 +81,7 @@ def make_part(scene: Scene) -> Part:
         glossy=scene.part.glossy,
     )
     cls = PART_KINDS[scene.part.kind]
-    return cls(params, deco)  # type: ignore[arg-type]
+    return cls(params, deco)  # type: ignore[arg-type, call-arg]
 
 
 def _obstacle_mesh(o: ObstacleModel, source_dir: str | None) -> trimesh.Trimesh:

@@ -13,6 +13,6 @@ defects:
 obstacles:
   - {name: table, type: box, size: [1.4, 0.8, 0.74], pose: {xyz: [0.0, 0.0, 0.37]}}
 stations:
-  - {name: front, pose: {xyz: [0.6, -0.8, -0.05], rpy: [0.0, 0.0, 1.5708]}}
-  - {name: back, pose: {xyz: [0.6, 0.8, -0.05], rpy: [0.0, 0.0, -1.5708]}}
+  - {name: front, pose: {xyz: [0.6, -0.8, -0.05], rpy: [0.0, 0.0, 1.5708]}, look_at: [0.6, -0.1, 0.2]}
+  - {name: back, pose: {xyz: [0.6, 0.8, -0.05], rpy: [0.0, 0.0, -1.5708]}, look_at: [0.6, 0.1, 0.2]}
 camera: {seed: 1}

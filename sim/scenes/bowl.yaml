@@ -12,5 +12,5 @@ specular:
 obstacles:
   - {name: table, type: box, size: [0.7, 0.7, 0.74], pose: {xyz: [0.0, 0.0, 0.37]}}
 stations:
-  - {name: front, pose: {xyz: [0.0, -0.75, -0.05], rpy: [0.0, 0.0, 1.5708]}}
+  - {name: front, pose: {xyz: [0.0, -0.75, -0.05], rpy: [0.0, 0.0, 1.5708]}, look_at: [0.0, -0.05, 0.0], distance: 0.55}
 camera: {seed: 3}

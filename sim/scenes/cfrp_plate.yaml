@@ -21,6 +21,6 @@ obstacles:
   - {name: trestle_left, type: box, size: [0.08, 0.9, 0.727], pose: {xyz: [-0.45, 0.0, 0.3635]}}
   - {name: trestle_right, type: box, size: [0.08, 0.9, 0.727], pose: {xyz: [0.45, 0.0, 0.3635]}}
 stations:
-  - {name: left, pose: {xyz: [-0.3, -0.85, -0.1], rpy: [0.0, 0.0, 1.5708]}}
-  - {name: right, pose: {xyz: [0.3, -0.85, -0.1], rpy: [0.0, 0.0, 1.5708]}}
+  - {name: left, pose: {xyz: [-0.3, -0.85, -0.1], rpy: [0.0, 0.0, 1.5708]}, look_at: [-0.3, -0.1, 0.0], distance: 0.65}
+  - {name: right, pose: {xyz: [0.3, -0.85, -0.1], rpy: [0.0, 0.0, 1.5708]}, look_at: [0.3, -0.1, 0.0], distance: 0.65}
 camera: {seed: 5}

@@ -15,5 +15,5 @@ markers:
 obstacles:
   - {name: table, type: box, size: [1.1, 0.8, 0.74], pose: {xyz: [0.0, 0.0, 0.37]}}
 stations:
-  - {name: front, pose: {xyz: [0.0, -0.85, -0.05], rpy: [0.0, 0.0, 1.5708]}}
+  - {name: front, pose: {xyz: [0.0, -0.85, -0.05], rpy: [0.0, 0.0, 1.5708]}, look_at: [0.0, -0.05, 0.0], distance: 0.7}
 camera: {seed: 2}

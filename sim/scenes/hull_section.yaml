@@ -17,11 +17,11 @@ defects:
   - {kind: back_drilled, at: [6.0, 1.2, -0.75], size: [0.10, 0.10], depth: 0.005}
   - {kind: delamination, at: [4.0, 1.9, -0.60], size: [0.08, 0.06], depth: 0.004}
 markers:
-  - {payload: "hullscan:hull_section:M1", at: [4.20, 2.0, -0.45], size: 0.16}
+  - {payload: "hullscan:hull_section:M1", at: [4.22, 2.0, -0.50], size: 0.16}
   - {payload: "hullscan:hull_section:M2", at: [4.50, 1.9, -0.40], size: 0.16}
-  - {payload: "hullscan:hull_section:M3", at: [5.20, 1.6, -0.45], size: 0.16}
+  - {payload: "hullscan:hull_section:M3", at: [5.22, 1.6, -0.50], size: 0.16}
   - {payload: "hullscan:hull_section:M4", at: [5.50, 1.5, -0.40], size: 0.16}
-  - {payload: "hullscan:hull_section:M5", at: [6.20, 1.2, -0.45], size: 0.16}
+  - {payload: "hullscan:hull_section:M5", at: [6.22, 1.2, -0.50], size: 0.16}
 specular:
   - {at: [6.35, 1.1, -1.0], size: [0.25, 0.25]}   # a freshly varnished repair
 obstacles:                              # the dry dock's yacht supports (cell frame)
@@ -33,7 +33,7 @@ obstacles:                              # the dry dock's yacht supports (cell fr
   - {name: stand_fwd_pad, type: box, size: [0.25, 0.06, 0.25], pose: {xyz: [6.3, 0.48, 0.88], rpy: [1.1, 0.0, 0.0]}}
 floor: {enabled: true, z: 0.0, size: 14.0}
 stations:                               # T_part_base: x of the base faces the hull
-  - {name: s0, pose: {xyz: [4.227, 2.767, -1.15], rpy: [0.0, 0.0, -1.8411]}}
-  - {name: s1, pose: {xyz: [5.278, 2.440, -1.15], rpy: [0.0, 0.0, -1.9042]}}
-  - {name: s2, pose: {xyz: [6.326, 2.040, -1.15], rpy: [0.0, 0.0, -1.9647]}}
+  - {name: s0, pose: {xyz: [4.227, 2.767, -1.15], rpy: [0.0, 0.0, -1.8411]}, look_at: [4.1, 2.0, -0.62], distance: 0.7}
+  - {name: s1, pose: {xyz: [5.278, 2.440, -1.15], rpy: [0.0, 0.0, -1.9042]}, look_at: [5.1, 1.6, -0.62], distance: 0.7}
+  - {name: s2, pose: {xyz: [6.326, 2.040, -1.15], rpy: [0.0, 0.0, -1.9647]}, look_at: [6.1, 1.2, -0.62], distance: 0.7}
 camera: {seed: 0, noise_model: stereo, subpixel: 0.08}

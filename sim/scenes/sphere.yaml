@@ -8,5 +8,5 @@ part:
 markers:
   - {payload: "hullscan:sphere:M1", at: [0.0, -0.15, 0.03], size: 0.07}
 stations:
-  - {name: front, pose: {xyz: [0.0, -0.75, -0.5], rpy: [0.0, 0.0, 1.5708]}}
+  - {name: front, pose: {xyz: [0.0, -0.75, -0.5], rpy: [0.0, 0.0, 1.5708]}, look_at: [0.0, -0.1, 0.1], distance: 0.5}
 camera: {seed: 4}
