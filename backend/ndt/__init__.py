@@ -1,1 +1,19 @@
-"""ndt stage."""
+"""NDT data stage: UT gates and C-scans, tap-test force/sound fusion (pure numpy)."""
+
+from .cscan import CScanGrid as CScanGrid
+from .cscan import cscan_grid as cscan_grid
+from .errors import NdtError as NdtError
+from .gates import GateResult as GateResult
+from .gates import depth_from_tof as depth_from_tof
+from .gates import envelope as envelope
+from .gates import front_wall as front_wall
+from .gates import gate as gate
+from .gates import probe_offset_m as probe_offset_m
+from .tapfusion import TapMetrics as TapMetrics
+from .tapfusion import contact_time as contact_time
+from .tapfusion import frequency_kernel as frequency_kernel
+from .tapfusion import kernel_split as kernel_split
+from .tapfusion import smooth_map as smooth_map
+from .tapfusion import tap_metrics as tap_metrics
+from .tapfusion import tap_spectra as tap_spectra
+from .tapfusion import window_length_s as window_length_s

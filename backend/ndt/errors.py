@@ -1,0 +1,13 @@
+"""Errors raised by the NDT data stage."""
+
+from __future__ import annotations
+
+from backend.core.errors import InvalidInputError
+
+
+class NdtError(InvalidInputError):
+    """Base class of the NDT stage's errors.
+
+    They all describe unusable input (array shapes, gate bounds, cell sizes), so the
+    API answers them with a 4xx problem document.
+    """
