@@ -24,7 +24,7 @@ def build_services(settings: Settings) -> Services:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
     session_factory = make_session_factory(engine)
-    store = ArtifactStore(settings.resolved_artifact_dir)
+    store = ArtifactStore.from_settings(settings)
     jobs = make_backend(settings=settings, session_factory=session_factory, store=store)
     return Services(settings=settings, session_factory=session_factory, store=store, jobs=jobs)
 
@@ -63,6 +63,7 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
 
 
 def _include_resource_routers(app: FastAPI) -> None:
-    from .routes import jobs
+    from .routes import artifacts, captures, jobs, parts, sim
 
-    app.include_router(jobs.router, prefix="/api/v1")
+    for module in (parts, captures, jobs, artifacts, sim):
+        app.include_router(module.router, prefix="/api/v1")

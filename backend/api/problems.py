@@ -37,6 +37,10 @@ def problem(
 
 
 def _status_for(exc: HullscanError) -> int:
+    from backend.storage import ArtifactTooLargeError
+
+    if isinstance(exc, ArtifactTooLargeError):
+        return 413
     if isinstance(exc, NotFoundError):
         return 404
     if isinstance(exc, ConflictError):

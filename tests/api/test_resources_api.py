@@ -1,0 +1,173 @@
+"""Parts, captures and artifacts over REST: round trips and bad input rejected with a 4xx."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+
+from backend.api import create_app
+from backend.core.settings import Settings
+from backend.db.migrate import upgrade
+from tests.perception.test_capture import make_capture_files
+
+PROBLEM = "application/problem+json"
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'api.db'}"
+    return str(request.getfixturevalue("postgres_schema_url"))
+
+
+@pytest.fixture
+def client(db_url: str, tmp_path: Path) -> Iterator[TestClient]:
+    upgrade(db_url)
+    settings = Settings(
+        data_dir=tmp_path, database_url=db_url, max_upload_bytes=200_000, auth_tokens=["s3cret"]
+    )
+    with TestClient(create_app(settings, start_jobs=False)) as c:
+        c.headers["Authorization"] = "Bearer s3cret"
+        yield c
+
+
+def _files(**override: bytes) -> dict[str, tuple[str, bytes, str]]:
+    f = make_capture_files()
+    data = {"rgb": f["rgb_png"], "depth": f["depth_png"], "camera": f["camera_json"], **override}
+    return {
+        "rgb": ("rgb.png", data["rgb"], "image/png"),
+        "depth": ("depth.png", data["depth"], "image/png"),
+        "camera": ("camera.json", data["camera"], "application/json"),
+    }
+
+
+def _count(client: TestClient, table: str) -> int:
+    services = client.app.state.services  # type: ignore[attr-defined]
+    with services.session_factory() as s:
+        return int(s.scalar(sa.text(f"SELECT count(*) FROM {table}")))
+
+
+def test_health_and_ready(client: TestClient) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    r = client.get("/readyz")
+    assert r.status_code == 200 and r.json()["checks"]["database"] == "ok"
+
+
+def test_part_lifecycle_and_history(client: TestClient) -> None:
+    r = client.post(
+        "/api/v1/parts",
+        json={"name": "Severn 17-01", "markers": [{"payload": "HULL-17-01/A", "size_m": 0.1}]},
+    )
+    assert r.status_code == 201, r.text
+    part = r.json()
+    assert client.get(f"/api/v1/parts/{part['id']}").json()["name"] == "Severn 17-01"
+    by_qr = client.get("/api/v1/parts/by-qr", params={"payload": "HULL-17-01/A"})
+    assert by_qr.status_code == 200 and by_qr.json()["id"] == part["id"]
+    assert client.get("/api/v1/parts", params={"q": "17-01/a"}).json()["count"] == 1
+    r = client.post("/api/v1/captures", files=_files(), data={"part_id": part["id"]})
+    assert r.status_code == 201, r.text
+    hist = client.get("/api/v1/parts/by-qr/history", params={"payload": "HULL-17-01/A"}).json()
+    assert [e["kind"] for e in hist["data"]] == ["capture"]
+    assert hist["data"][0]["id"] == r.json()["id"]
+
+
+def test_duplicate_payload_is_409(client: TestClient) -> None:
+    body = {"name": "a", "markers": [{"payload": "X1"}]}
+    assert client.post("/api/v1/parts", json=body).status_code == 201
+    r = client.post("/api/v1/parts", json={"name": "b", "markers": [{"payload": "X1"}]})
+    assert r.status_code == 409 and r.headers["content-type"] == PROBLEM
+
+
+def test_unknown_part_and_qr_are_404(client: TestClient) -> None:
+    assert client.get("/api/v1/parts/0123").status_code == 404
+    r = client.get("/api/v1/parts/by-qr", params={"payload": "nope"})
+    assert r.status_code == 404 and "nope" in r.json()["detail"]
+
+
+def test_writes_need_token(client: TestClient) -> None:
+    r = client.post("/api/v1/parts", json={"name": "x"}, headers={"Authorization": "Bearer no"})
+    assert r.status_code == 401
+    assert client.get("/api/v1/parts").status_code == 200  # reads stay open
+
+
+def test_capture_upload_roundtrip_and_download(client: TestClient) -> None:
+    files = _files()
+    r = client.post("/api/v1/captures", files=files)
+    assert r.status_code == 201, r.text
+    cap = r.json()
+    assert cap["intrinsics"]["width"] == 64 and cap["source"] == "upload"
+    art = client.get(f"/api/v1/artifacts/{cap['rgb_digest']}")
+    assert art.status_code == 200 and art.content == files["rgb"][1]
+    assert hashlib.sha256(art.content).hexdigest() == cap["rgb_digest"]
+    z = client.get(f"/api/v1/captures/{cap['id']}/files.zip")
+    assert z.status_code == 200 and z.headers["content-type"] == "application/zip"
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("truncated_rgb", "rgb.png"),
+        ("depth_8bit", "depth.png"),
+        ("zero_fx", "camera.json.K"),
+        ("bad_json", "camera.json"),
+    ],
+)
+def test_bad_captures_rejected_nothing_written(
+    client: TestClient, override: str, field: str
+) -> None:
+    import numpy as np
+
+    from tests.perception.test_capture import _png
+
+    good = make_capture_files()
+    cam = json.loads(good["camera_json"])
+    cam["K"][0][0] = 0.0
+    bad = {
+        "truncated_rgb": {"rgb": good["rgb_png"][:300]},
+        "depth_8bit": {"depth": _png(np.zeros((48, 64), dtype=np.uint8))},
+        "zero_fx": {"camera": json.dumps(cam).encode()},
+        "bad_json": {"camera": b"{"},
+    }[override]
+    r = client.post("/api/v1/captures", files=_files(**bad))
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"] == PROBLEM
+    assert r.json()["errors"][0]["loc"].startswith(field)
+    assert _count(client, "captures") == 0 and _count(client, "artifacts") == 0
+
+
+def test_missing_file_is_422(client: TestClient) -> None:
+    files = _files()
+    del files["depth"]
+    r = client.post("/api/v1/captures", files=files)
+    assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
+    assert any("depth" in e["loc"] for e in r.json()["errors"])
+
+
+def test_over_limit_upload_is_413(client: TestClient) -> None:
+    r = client.post("/api/v1/captures", files=_files(rgb=b"\x89PNG\r\n\x1a\n" + b"0" * 300_000))
+    assert r.status_code == 413 and r.headers["content-type"] == PROBLEM
+    r = client.post("/api/v1/artifacts", files={"file": ("big.bin", b"0" * 300_000)})
+    assert r.status_code == 413
+    assert _count(client, "artifacts") == 0
+    store_root = client.app.state.services.store  # type: ignore[attr-defined]
+    assert not [p for p in Path(str(store_root.root)).rglob("*") if p.is_file()]
+
+
+@pytest.mark.parametrize("name", ["..%2F..%2Fetc%2Fpasswd", "ABC", "0" * 63, "g" * 64])
+def test_artifact_name_traversal_rejected(client: TestClient, name: str) -> None:
+    r = client.get(f"/api/v1/artifacts/{name}")
+    assert r.status_code in (404, 422), r.text
+    assert r.headers["content-type"] == PROBLEM
+
+
+def test_artifact_upload_idempotent(client: TestClient) -> None:
+    a = client.post("/api/v1/artifacts", files={"file": ("a.bin", b"hello")}).json()
+    b = client.post("/api/v1/artifacts", files={"file": ("a.bin", b"hello")}).json()
+    assert a["digest"] == b["digest"] == hashlib.sha256(b"hello").hexdigest()
+    assert _count(client, "artifacts") == 1
