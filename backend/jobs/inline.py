@@ -73,11 +73,18 @@ class InlineBackend:
         settings: ``job_workers``, heartbeat and timeout settings.
         session_factory: Database sessions of the API process (its URL is given to workers).
         store: The artifact store (workers open their own on ``settings.artifact_dir``).
+        stop_wait_s: How long :meth:`stop` lets running jobs finish before terminating, in [s].
     """
 
     def __init__(
-        self, *, settings: Settings, session_factory: sessionmaker[Session], store: Any
+        self,
+        *,
+        settings: Settings,
+        session_factory: sessionmaker[Session],
+        store: Any,
+        stop_wait_s: float = STOP_WAIT_S,
     ) -> None:
+        self.stop_wait_s = stop_wait_s
         self.settings = settings
         self.session_factory = session_factory
         self.store = store
@@ -121,7 +128,7 @@ class InlineBackend:
             slots = list(self._slots)
         for slot in slots:
             _write(slot.wake, _QUIT)
-        deadline = time.monotonic() + STOP_WAIT_S
+        deadline = time.monotonic() + self.stop_wait_s
         for slot in slots:
             slot.process.join(max(0.0, deadline - time.monotonic()))
         for slot in slots:

@@ -6,7 +6,7 @@ import os
 import time
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from .context import JobContext
 from .registry import job_kind
@@ -14,6 +14,8 @@ from .registry import job_kind
 
 class SleepParams(BaseModel):
     """Params of ``selftest.sleep``."""
+
+    model_config = ConfigDict(extra="forbid")
 
     seconds: float = Field(1.0, ge=0.0, le=3600.0, description="Total run time in [s].")
     steps: int = Field(10, ge=1, le=100_000, description="Progress reports over that time.")

@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from backend.core.errors import InvalidInputError
 from backend.core.settings import get_settings
-from backend.db.models import Job, JobState
+from backend.db.models import Job, JobState, Part
 
 from .errors import InvalidJobParamsError, JobNotFoundError, JobStateConflictError
 from .lifecycle import utcnow
@@ -71,6 +71,8 @@ def submit(
         raise InvalidInputError(
             f"timeout_s must be a positive number of seconds, got {timeout_s}", field="timeout_s"
         )
+    if part_id is not None and session.get(Part, part_id) is None:
+        raise InvalidInputError(f"part {part_id!r} does not exist", field="part_id")
     attempts = get_settings().job_max_attempts if max_attempts is None else max_attempts
     if attempts < 1:
         raise InvalidInputError(f"max_attempts must be >= 1, got {attempts}", field="max_attempts")
