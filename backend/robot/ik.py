@@ -127,7 +127,13 @@ def ik_flange(
     th5 = np.arctan2(s5, c5[:, :, None])
     c5b = np.broadcast_to(c5[:, :, None], s5.shape)
     th6 = np.arctan2(-sign2[None, None, :] * zy[:, :, None], sign2[None, None, :] * zx[:, :, None])
-    th6 = np.where(s5_abs[:, :, None] < _WRIST_EXACT, 0.0, th6)
+    exact = s5_abs < _WRIST_EXACT
+    if np.any(exact):
+        th6 = np.where(
+            exact[:, :, None],
+            _th6_at_wrist_singularity(p05, x6, y6, s1, c1, robot)[:, :, None],
+            th6,
+        )
     s6, c6 = np.sin(th6), np.cos(th6)
 
     # 3. planar 2R on frame 4's origin, then θ4 from x4 (all (N, 2, 2, ...))
@@ -142,6 +148,9 @@ def ik_flange(
     py = p04[..., 2] - d1
     c3 = (px**2 + py**2 - a2**2 - a3**2) / (2.0 * a2 * a3)
     reach_elbow = np.abs(c3) <= 1.0 + _REACH_SLACK
+    # |sin θ3| < tol ⇔ | |cos θ3| - 1 | ≲ tol²/2; measured on the unclipped value so a branch
+    # that only just fails to exist still marks the pose as at the elbow singularity.
+    near_elbow = np.abs(np.abs(c3) - 1.0) < max(0.5 * singular_tol**2, 1e-8)
     c3 = np.clip(c3, -1.0, 1.0)
     s3_abs = np.sqrt((1.0 - c3) * (1.0 + c3))
     s3 = sign2 * s3_abs[..., None]  # (N, 2, 2, 2)
@@ -164,19 +173,50 @@ def ik_flange(
     valid = np.broadcast_to(
         reach_shoulder[:, None, None, None] & reach_elbow[..., None], shape
     ).reshape(n, N_BRANCHES)
-    valid &= np.all((q >= robot.q_min) & (q <= robot.q_max), axis=-1)
+    if np.any(robot.q_min > -np.pi) or np.any(robot.q_max < np.pi):
+        valid &= np.all((q >= robot.q_min) & (q <= robot.q_max), axis=-1)
     q[~valid] = np.nan
 
-    singular = (
+    # Near a singularity the branch structure itself is ill-conditioned (a branch may
+    # vanish through rounding), so the pose status also counts branches that do not exist.
+    near = reach_shoulder[:, None, None, None] & (
         (root[:, None, None, None] < singular_tol)
         | (s5_abs[:, :, None, None] < singular_tol)
-        | (s3_abs[..., None] < singular_tol)
+        | (reach_elbow & (s3_abs < singular_tol))[..., None]
+        | near_elbow[..., None]
     )
-    singular = np.broadcast_to(singular, shape).reshape(n, N_BRANCHES) & valid
+    near = np.broadcast_to(near, shape).reshape(n, N_BRANCHES)
+    singular = near & valid
     status = np.full(n, IKStatus.OK, dtype=np.int8)
-    status[singular.any(axis=1)] = IKStatus.SINGULAR
+    status[near.any(axis=1)] = IKStatus.SINGULAR
     status[~valid.any(axis=1)] = IKStatus.UNREACHABLE
     return IKResult(q=q, valid=valid, status=status, singular=singular)
+
+
+def _th6_at_wrist_singularity(
+    p05: F64, x6: F64, y6: F64, s1: F64, c1: F64, robot: RobotDescription
+) -> F64:
+    """θ6 (N, 2) for an exact wrist singularity, where only θ4 + θ6 is determined.
+
+    The wrist-1 centre then lies on a circle of radius d5 about ``p05`` in the arm plane;
+    pick the θ6 that puts it at the distance from the shoulder where the elbow is at 90°
+    (``|P|² = a2² + a3²``), so the arm subproblem is as well-conditioned as possible.
+    """
+    d1, d5 = float(robot.d[0]), float(robot.d[4])
+    a2, a3 = float(robot.a[1]), float(robot.a[2])
+
+    def plane(v: F64, z0: float = 0.0) -> tuple[F64, F64]:
+        return v[:, 0, None] * c1 + v[:, 1, None] * s1, v[:, 2, None] - z0 + 0 * c1
+
+    P = plane(p05, d1)
+    u, v = plane(x6), plane(y6)
+    Pu = P[0] * u[0] + P[1] * u[1]
+    Pv = P[0] * v[0] + P[1] * v[1]
+    A = P[0] ** 2 + P[1] ** 2 + d5**2
+    B = 2.0 * d5 * np.hypot(Pu, Pv)
+    phi = np.arctan2(Pu, Pv)
+    ratio = np.divide(a2**2 + a3**2 - A, B, out=np.zeros_like(B), where=B > 1e-12)
+    return phi + np.arccos(np.clip(ratio, -1.0, 1.0))
 
 
 def ik_tcp(

@@ -25,9 +25,9 @@ laser:
 probe:
   face_size: [0.025, 0.025]
   height: 0.040      # sprung wedge body incl. face
-  mass: 0.10
+  mass: 0.30
   stiffness: 10000.0 # N/m: 50 N at 5 mm compression
-  damping: 60.0      # N s/m, about critical for the sprung mass
+  damping: 80.0      # N s/m, below critical (110) for the sprung mass
   travel: 0.010      # from rest to the hard stop
   rest_offset: 0.005 # uncompressed face stands 5 mm beyond the tcp
 bodies:

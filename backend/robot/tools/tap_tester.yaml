@@ -24,9 +24,9 @@ laser:
 probe:
   face_size: [0.012, 0.012]
   height: 0.050
-  mass: 0.05
+  mass: 0.20
   stiffness: 20000.0
-  damping: 40.0
+  damping: 80.0
   travel: 0.006
   rest_offset: 0.0025
 bodies:
