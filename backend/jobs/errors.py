@@ -32,6 +32,10 @@ class JobCancelled(JobError):  # noqa: N818 - a control-flow signal, named like 
 class JobTimedOut(JobError):  # noqa: N818
     """Raised inside a running job when its wall-clock limit has passed."""
 
+    def __init__(self, message: str = "the job's time limit has passed") -> None:
+        # Also raised as a bare class by an asynchronous exception (no arguments).
+        super().__init__(message)
+
 
 class JobLost(JobError):  # noqa: N818
     """The worker no longer owns the job (it was re-queued or failed by the heartbeat monitor)."""

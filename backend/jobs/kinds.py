@@ -11,7 +11,7 @@ import importlib
 
 from .registry import JobKind, registered_kinds
 
-KIND_MODULES: tuple[str, ...] = ("backend.jobs.selftest",)
+KIND_MODULES: tuple[str, ...] = ("backend.jobs.selftest", "backend.jobs.kinds_sim")
 """Dotted module names imported by :func:`load_kinds`."""
 
 
