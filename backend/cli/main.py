@@ -12,6 +12,7 @@ from . import db as db_cli
 from . import jobs as jobs_cli
 from . import robot as robot_cli
 from . import serve as serve_cli
+from . import worker as worker_cli
 
 app = typer.Typer(
     name="hullscan",
@@ -23,6 +24,7 @@ app.add_typer(db_cli.app, name="db", help="Database migrations.")
 app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel jobs.")
 app.add_typer(robot_cli.app, name="robot", help="Robot description and tool calibration.")
 serve_cli.register(app)
+worker_cli.register(app)
 
 
 def _add_sim() -> None:
