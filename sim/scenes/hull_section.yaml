@@ -35,5 +35,5 @@ floor: {enabled: true, z: 0.0, size: 14.0}
 stations:                               # T_part_base: x of the base faces the hull
   - {name: s0, pose: {xyz: [4.227, 2.767, -1.15], rpy: [0.0, 0.0, -1.8411]}, look_at: [4.1, 2.0, -0.62], distance: 0.7}
   - {name: s1, pose: {xyz: [5.278, 2.440, -1.15], rpy: [0.0, 0.0, -1.9042]}, look_at: [5.1, 1.6, -0.62], distance: 0.7}
-  - {name: s2, pose: {xyz: [6.326, 2.040, -1.15], rpy: [0.0, 0.0, -1.9647]}, look_at: [6.1, 1.2, -0.62], distance: 0.7}
+  - {name: s2, pose: {xyz: [6.326, 2.040, -1.15], rpy: [0.0, 0.0, -1.9647]}, look_at: [6.0, 1.25, -0.62], distance: 0.7}
 camera: {seed: 0, noise_model: stereo, subpixel: 0.08}
