@@ -104,6 +104,7 @@ def gate(
         mode: ``"peak"``: the largest envelope peak in the gate. ``"first"``: the first
             echo whose envelope crosses ``threshold``, read at that echo's peak.
         threshold: Envelope threshold for ``"first"`` (scalar or (N,)); required there.
+            The echo extends while the envelope stays above half of it.
 
     Returns:
         :class:`GateResult` with (N,) amplitude and time of flight.
@@ -145,9 +146,11 @@ def gate(
         above = inside & (env >= thr[:, None])
         found = above.any(axis=1)
         first = np.argmax(above, axis=1)
-        # The echo is the contiguous run of above-threshold samples from `first`.
-        run_id = np.cumsum(~above, axis=1)
-        lobe = above & (run_id == run_id[np.arange(n), first][:, None])
+        # The echo is the run of samples above half the threshold (hysteresis, so
+        # noise at the crossing cannot split it) that holds the first crossing.
+        held = inside & (env >= 0.5 * thr[:, None])
+        run_id = np.cumsum(~held, axis=1)
+        lobe = held & (run_id == run_id[np.arange(n), first][:, None])
         idx = np.argmax(np.where(lobe, env, -np.inf), axis=1)
     else:
         raise NdtError(f"mode must be 'peak' or 'first', got {mode!r}", field="mode")

@@ -34,7 +34,7 @@ class TapMetrics(NamedTuple):
         contact_time_s: Contact time τ [s] measured on the force pulse.
         energy: Full sound energy E over the window [Pa²·samples].
         trace_energy: Matrix-trace energy E_ε [Pa²·samples].
-        q: Modal-conversion metric in [0, 1].
+        q: Modal-conversion metric in [0, 1]; NaN for a silent window (0/0).
     """
 
     contact_time_s: NDArray[np.float64]

@@ -32,9 +32,11 @@ layer changes within its semi-locality. With the layer's flexural impedance
 Z ∝ h^(3/2), the contrast is C = Σ_j w_j·|1.5·ln(h_j/h_0)| over ring points j around
 the tap, and a fraction c = c_min + (c_max − c_min)·(1 − exp(−C/C_ref)) of the local
 sound energy is re-radiated by a bank of modes spread log-uniformly over the audio
-band (frequencies jittered per tap) instead of following the force. This term is what
-makes q (Eq. 6.9) respond to defects; without it (``conversion_max = 0``) the plain
-modal model does not single them out.
+band (frequencies jittered per tap) instead of following the force. It encodes the
+thesis' hypothesis rather than deriving it; with it off (``conversion_max =
+conversion_min``) the plain modal model still gives q peaks over the defects in the
+half-period window (quiet stiffened skin is dominated by the global modes, which look
+like the force within 0.14 ms), but not in the full-period window.
 """
 
 from __future__ import annotations
