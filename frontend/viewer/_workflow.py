@@ -1,0 +1,268 @@
+"""Plan, scan and twin panels of the operator page.
+
+Each panel submits a job over REST, follows its event stream and draws what came back.
+A panel whose job kind the service does not offer shows "not available" and stays
+disabled, so the page never pretends to do what the service cannot.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+
+from . import _geometry as geo
+from ._results import PlanView, fetch_plan, fetch_twin, tcp_positions
+from ._scene import polyline_segments, reset_group
+from .errors import RoiEditError, ViewerError
+
+if TYPE_CHECKING:
+    from ._app import OperatorApp
+
+STATE_HZ = 30.0
+"""Most robot updates per second sent to the browser (the scan publishes at >= 20 Hz)."""
+
+START_STRATEGIES = ("closest", "longest", "least_travel")
+
+
+class WorkflowPanels:
+    """GUI folders 3 (plan), 4 (scan) and 5 (twin) and their actions."""
+
+    def __init__(self, app: OperatorApp) -> None:
+        self.app = app
+        self.plan: PlanView | None = None
+        self.plan_id: str | None = None
+        self.scan_job: str | None = None
+        self._path: list[np.ndarray] = []
+        self._last_draw = 0.0
+        self._lock = threading.Lock()
+        gui = app.server.gui
+        with gui.add_folder("3 · Plan"):
+            self.direction = gui.add_dropdown("Raster along", options=("rows", "cols"))
+            self.spacing = gui.add_number("Spacing [mm]", initial_value=20.0, min=2.0, max=100.0)
+            self.step = gui.add_number("Step [mm]", initial_value=10.0, min=1.0, max=50.0)
+            self.speed = gui.add_number("Speed [mm/s]", initial_value=20.0, min=1.0, max=30.0)
+            self.start = gui.add_dropdown("Start", options=START_STRATEGIES)
+            self.plan_btn = gui.add_button("Plan", icon=viser.Icon.ROUTE)
+            self.show_normals = gui.add_checkbox("Show normals", initial_value=True)
+            self.plan_md = gui.add_markdown("No plan yet.")
+        with gui.add_folder("4 · Scan"):
+            self.scan_btn = gui.add_button("Run scan", icon=viser.Icon.PLAYER_PLAY)
+            self.cancel_btn = gui.add_button("Cancel scan", color="red")
+            self.progress = gui.add_progress_bar(0.0)
+            self.scan_md = gui.add_markdown("No scan yet.")
+        with gui.add_folder("5 · Twin"):
+            self.layer = gui.add_dropdown("Layer", options=("none",))
+            self.unscanned = gui.add_checkbox("Show un-scanned areas", initial_value=True)
+            self.colorbar = gui.add_image(geo.colorbar_image(), label="colour bar")
+            self.colorbar_md = gui.add_markdown("")
+            self.pick_md = gui.add_markdown("Twin not available yet.")
+        self.plan_btn.on_click(lambda _: app.run_action("plan", self._plan))
+        self.scan_btn.on_click(lambda _: app.run_action("scan", self._scan))
+        self.cancel_btn.on_click(lambda _: self._cancel())
+        self.show_normals.on_update(lambda _: self._toggle_normals())
+        self.twin: Any = None
+        self.layer.on_update(lambda _: self._show_layer())
+        self.unscanned.on_update(lambda _: self._show_layer())
+
+    # Availability ----------------------------------------------------------------------
+
+    def update_availability(self, kinds: set[str]) -> None:
+        """Disable the panels whose job kind the service lacks, saying so."""
+        if "plan" not in kinds:
+            self.plan_btn.disabled = True
+            self.plan_md.content = "Planning **not available**: the service has no `plan` job."
+        if "scan" not in kinds:
+            self.scan_btn.disabled = True
+            self.cancel_btn.disabled = True
+            self.scan_md.content = "Scanning **not available**: the service has no `scan` job."
+            self.pick_md.content = "Twin **not available** (it comes from a scan)."
+
+    def clear(self) -> None:
+        for name in ("/plan", "/scan", "/twin"):
+            reset_group(self.app.server, name)
+        self.plan = None
+        self.plan_id = None
+        self.app.ghost.visible = False
+
+    # Plan ------------------------------------------------------------------------------
+
+    def plan_params(self) -> dict[str, Any]:
+        """Params of the ``plan`` job from the current capture, region and options."""
+        app = self.app
+        if app.capture_id is None or app.roi is None:
+            raise ViewerError("take a capture and draw a region first")
+        try:
+            roi = app.roi.roi()
+        except RoiEditError as exc:
+            raise ViewerError(str(exc)) from exc
+        return {
+            "capture_id": app.capture_id,
+            "roi": roi.to_json(),
+            "direction": self.direction.value,
+            "spacing_m": float(self.spacing.value) / 1000.0,
+            "step_m": float(self.step.value) / 1000.0,
+            "speed_m_s": float(self.speed.value) / 1000.0,
+            "start": self.start.value,
+            "scene": app.scene_dd.value,
+            "station": int(app.station_dd.value),
+            "q_current": app.robot.q.tolist(),
+        }
+
+    def _plan(self) -> None:
+        app = self.app
+        params = self.plan_params()
+        app.set_status("planning …")
+        job_id = app.api.submit_job("plan", params)
+        outcome = app.api.follow(job_id, app._progress_status("plan"))
+        if outcome.state != "succeeded" or outcome.result is None:
+            raise ViewerError(f"plan job {job_id} {outcome.state}: {outcome.error}")
+        plan = fetch_plan(app.api, outcome.result)
+        self.plan, self.plan_id = plan, plan.plan_id
+        self.show_plan(plan)
+        app.set_status(
+            f"plan `{plan.plan_id}`: {len(plan.points)} waypoints, "
+            f"{len(plan.rejected)} rejected. Press **Run scan**."
+        )
+
+    def show_plan(self, plan: PlanView) -> None:
+        """Path, waypoint normals, rejected waypoints (red) and the start configuration (ghost)."""
+        scene = self.app.server.scene
+        reset_group(self.app.server, "/plan")
+        if len(plan.points) > 1:
+            scene.add_line_segments(
+                "/plan/path", polyline_segments(plan.points), (0, 120, 255), thickness=0.002
+            )
+        if len(plan.points):
+            scene.add_point_cloud(
+                "/plan/waypoints",
+                plan.points.astype(np.float32),
+                (0, 120, 255),
+                point_size=0.004,
+                precision="float32",
+            )
+            tips = plan.points + 0.03 * plan.normals
+            seg = np.stack([plan.points, tips], axis=1).astype(np.float32)
+            self.normals_h = scene.add_line_segments(
+                "/plan/normals",
+                seg,
+                (0, 200, 200),
+                thickness=0.0008,
+                visible=bool(self.show_normals.value),
+            )
+        if len(plan.rejected):
+            scene.add_point_cloud(
+                "/plan/rejected",
+                plan.rejected.astype(np.float32),
+                (230, 30, 30),
+                point_size=0.008,
+                precision="float32",
+            )
+        if plan.q_start is not None:
+            self.app.ghost.set_q(plan.q_start)
+            self.app.ghost.visible = True
+        self.plan_md.content = (
+            f"**{len(plan.points)}** waypoints, **{len(plan.rejected)}** rejected (red); "
+            f"start configuration shown as a ghost. {plan.summary}"
+        )
+
+    def _toggle_normals(self) -> None:
+        h = getattr(self, "normals_h", None)
+        if h is not None:
+            h.visible = bool(self.show_normals.value)
+
+    # Scan ------------------------------------------------------------------------------
+
+    def scan_params(self) -> dict[str, Any]:
+        if self.plan_id is None:
+            raise ViewerError("plan first: the scan follows a plan")
+        return {"plan_id": self.plan_id, "speed_m_s": float(self.speed.value) / 1000.0}
+
+    def _scan(self) -> None:
+        app = self.app
+        params = self.scan_params()
+        self._path = []
+        reset_group(app.server, "/scan")
+        self.progress.value = 0.0  # type: ignore[misc]
+        job_id = app.api.submit_job("scan", params)
+        self.scan_job = job_id
+        app.set_status(f"scan `{job_id}` running …")
+        outcome = app.api.follow(job_id, self._on_scan_event)
+        self._draw_path(force=True)
+        self.scan_job = None
+        if outcome.state != "succeeded" or outcome.result is None:
+            raise ViewerError(f"scan job {job_id} {outcome.state}: {outcome.error}")
+        self.progress.value = 100.0  # type: ignore[misc]
+        self.scan_md.content = f"scan `{job_id}` done: {len(self._path)} contact samples."
+        app.set_status(f"scan `{job_id}` succeeded; inspect the twin below.")
+        self.twin = fetch_twin(app.api, outcome.result)
+        if self.twin is not None:
+            self.layer.options = ("none", *self.twin.layers)
+            self.layer.value = self.twin.layers[0] if self.twin.layers else "none"  # type: ignore[misc]
+            self._show_layer()
+
+    def _on_scan_event(self, ev: dict[str, Any]) -> None:
+        kind = ev.get("type")
+        if kind in ("progress", "state") and ev.get("progress") is not None:
+            p = float(ev["progress"])
+            self.progress.value = 100.0 * p  # type: ignore[misc]
+            self.scan_md.content = f"{ev.get('stage') or ev.get('state')}: {100 * p:.0f} %"
+        elif kind == "telemetry" and ev.get("topic") == "robot.state":
+            data = ev.get("data") or {}
+            q = data.get("q")
+            if q is None:
+                return
+            if data.get("contact", True):
+                self._path.append(tcp_positions(np.asarray(q, dtype=float))[0])
+            now = time.monotonic()
+            if now - self._last_draw >= 1.0 / STATE_HZ:
+                self._last_draw = now
+                self.app.robot.set_q(q)
+                self._draw_path()
+
+    def _draw_path(self, *, force: bool = False) -> None:
+        if len(self._path) > 1:
+            self.app.server.scene.add_line_segments(
+                "/scan/contact_path",
+                polyline_segments(np.asarray(self._path)),
+                (255, 60, 160),
+                thickness=0.003,
+            )
+
+    def _cancel(self) -> None:
+        if self.scan_job is not None:
+            try:
+                self.app.api.cancel_job(self.scan_job)
+            except ViewerError as exc:
+                self.app.set_status(str(exc), error=True)
+
+    # Twin ------------------------------------------------------------------------------
+
+    def _show_layer(self) -> None:
+        twin = self.twin
+        if twin is None:
+            return
+        name = self.layer.value
+        colours, (lo, hi) = twin.colours(name, show_unscanned=bool(self.unscanned.value))
+        handle = self.app.server.scene.add_mesh_trimesh("/twin/mesh", twin.mesh_with(colours))
+        handle.on_click(self._on_twin_click)
+        unit = twin.units.get(name, "")
+        self.colorbar_md.content = f"{name}: {lo:.3g} … {hi:.3g} {unit}" if name != "none" else ""
+
+    def _on_twin_click(self, event: Any) -> None:
+        twin = self.twin
+        if twin is None:
+            return
+        info = twin.pick(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+        self.pick_md.content = info.markdown if info is not None else "missed the twin"
+        if info is not None and info.ascan is not None:
+            t, a = info.ascan
+            self.app.server.gui.add_uplot(
+                data=(t, a),
+                series=({"label": "t [µs]"}, {"label": "A-scan", "stroke": "blue"}),
+                title="A-scan",
+                aspect=2.0,
+            )
