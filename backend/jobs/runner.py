@@ -132,7 +132,7 @@ def run_claimed(
             outcome = {"state": None}
         except JobCancelled:
             outcome = {"state": JobState.cancelled, "message": "cancelled on request"}
-        except (JobTimedOut, *timeout_exceptions):
+        except (JobTimedOut, *timeout_exceptions):  # type: ignore[misc]
             outcome = {"state": JobState.failed, "error": f"timed out after {timeout_s:g} s"}
         except ValidationError as exc:
             outcome = {
