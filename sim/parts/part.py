@@ -47,12 +47,23 @@ class Patch:
 
     def contains(self, points_part: F64, *, max_offset_m: float = 0.05) -> NDArray[np.bool_]:
         """(N,) True where points (N, 3) project into the patch (and lie near its plane)."""
-        p = transform_points(invert_T(self.T_part_patch), points_part)
-        near = np.abs(p[:, 2]) < max_offset_m
+        points_part = np.asarray(points_part, dtype=np.float64).reshape(-1, 3)
         hx, hy = self.half_extents_m
+        # Axis-aligned pre-filter: only points within the patch's bounding ball are transformed.
+        reach = float(np.hypot(hx, hy)) + max_offset_m
+        c = self.T_part_patch[:3, 3]
+        idx = np.flatnonzero(np.abs(points_part[:, 0] - c[0]) <= reach)
+        for axis in (1, 2):
+            idx = idx[np.abs(points_part[idx, axis] - c[axis]) <= reach]
+        p = transform_points(invert_T(self.T_part_patch), points_part[idx])
+        inside = np.abs(p[:, 2]) < max_offset_m
         if self.shape == "disk":
-            return near & ((p[:, 0] / hx) ** 2 + (p[:, 1] / hy) ** 2 <= 1.0)
-        return near & (np.abs(p[:, 0]) <= hx) & (np.abs(p[:, 1]) <= hy)
+            inside &= (p[:, 0] / hx) ** 2 + (p[:, 1] / hy) ** 2 <= 1.0
+        else:
+            inside &= (np.abs(p[:, 0]) <= hx) & (np.abs(p[:, 1]) <= hy)
+        out = np.zeros(len(points_part), dtype=bool)
+        out[idx[inside]] = True
+        return out
 
 
 @dataclass(frozen=True)
