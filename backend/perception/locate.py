@@ -1,0 +1,219 @@
+"""Locate the part in a capture (SPEC §5.1, thesis ch. 4.1.2).
+
+* Large part (bigger than the view): DBSCAN on the cloud; the cluster closest to
+  the camera is the part, outliers (reflections, stray pixels) fall out.
+* Small part (smaller than the view): SSIM between a calibration image of the empty
+  cell and the image with the part → binary map of dissimilar pixels → contours →
+  filled regions → back-project → DBSCAN → the largest or the closest cluster.
+
+DBSCAN runs on a voxel-downsampled cloud (Open3D ``cluster_dbscan``) and the labels
+are propagated back to every point through the voxel each point fell in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .cloud import PixelCloud
+from .errors import LocateError
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LocateResult:
+    """Which points belong to the part.
+
+    Attributes:
+        mask: (N,) True for the part's points.
+        labels: (N,) DBSCAN label of every point (-1 = noise).
+        label: The label chosen as the part.
+        cluster_sizes: Points per label, indexed by label.
+        image_mask: (H, W) pixels of the part (for display and ROI defaults).
+    """
+
+    mask: NDArray[np.bool_]
+    labels: NDArray[np.int32]
+    label: int
+    cluster_sizes: NDArray[np.int64]
+    image_mask: NDArray[np.bool_]
+
+
+def cluster_points(
+    points: F64, *, eps_m: float = 0.02, min_points: int = 10, voxel_m: float = 0.01
+) -> NDArray[np.int32]:
+    """DBSCAN labels (N,) of points (N, 3) [m], computed on voxel centroids.
+
+    Args:
+        points: (N, 3) points [m].
+        eps_m: DBSCAN neighbourhood radius between voxel centroids [m]; must exceed
+            ``voxel_m`` so neighbouring voxels of one surface connect.
+        min_points: Voxels needed in an ``eps_m`` ball for a core voxel.
+        voxel_m: Voxel edge [m].
+
+    Returns:
+        Label of each point, -1 for noise.
+    """
+    import open3d as o3d
+
+    if eps_m <= voxel_m:
+        raise LocateError(f"eps_m ({eps_m}) must exceed voxel_m ({voxel_m})")
+    P = np.asarray(points, dtype=np.float64)
+    if P.shape[0] == 0:
+        return np.zeros(0, dtype=np.int32)
+    ijk = np.floor(P / voxel_m).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    dims = ijk.max(axis=0) + 1
+    # One int64 key per voxel: a 1-D unique is much faster than unique(axis=0).
+    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    centroids = np.zeros((counts.size, 3))
+    np.add.at(centroids, inverse, P)
+    centroids /= counts[:, None]
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centroids))
+    vlabels = np.asarray(pc.cluster_dbscan(eps=eps_m, min_points=min_points), dtype=np.int32)
+    return vlabels[inverse]
+
+
+def _cluster_stats(labels: NDArray[np.int32]) -> NDArray[np.int64]:
+    n = int(labels.max()) + 1 if labels.size and labels.max() >= 0 else 0
+    return np.bincount(labels[labels >= 0], minlength=n).astype(np.int64)
+
+
+def _choose(
+    cloud: PixelCloud,
+    labels: NDArray[np.int32],
+    sizes: NDArray[np.int64],
+    pick: Literal["closest", "largest"],
+    min_cluster_points: int,
+) -> int:
+    candidates = np.nonzero(sizes >= min_cluster_points)[0]
+    if candidates.size == 0:
+        raise LocateError(
+            f"no cluster has >= {min_cluster_points} points (largest has "
+            f"{int(sizes.max()) if sizes.size else 0}); lower min_cluster_points or eps_m"
+        )
+    if pick == "largest":
+        return int(candidates[np.argmax(sizes[candidates])])
+    # Closest: a low percentile of the range, robust to a few stray points.
+    rng = np.linalg.norm(cloud.points - cloud.camera_center, axis=1)
+    near = [float(np.percentile(rng[labels == c], 5.0)) for c in candidates]
+    return int(candidates[int(np.argmin(near))])
+
+
+def _result(cloud: PixelCloud, labels: NDArray[np.int32], label: int) -> LocateResult:
+    mask = labels == label
+    img = np.zeros(cloud.shape, dtype=bool)
+    img[cloud.pixels[mask, 1], cloud.pixels[mask, 0]] = True
+    return LocateResult(mask, labels, label, _cluster_stats(labels), img)
+
+
+def locate_large(
+    cloud: PixelCloud,
+    *,
+    eps_m: float = 0.03,
+    min_points: int = 10,
+    voxel_m: float = 0.01,
+    min_cluster_points: int = 500,
+) -> LocateResult:
+    """The part as the DBSCAN cluster closest to the camera (part larger than the view).
+
+    Args:
+        cloud: The capture's cloud (base frame).
+        eps_m: DBSCAN radius [m]; objects closer than this to the part merge with it.
+        min_points: DBSCAN core count (voxels).
+        voxel_m: Voxel edge for the downsampled clustering [m].
+        min_cluster_points: Clusters with fewer points are ignored (reflections).
+
+    Raises:
+        LocateError: if no cluster is big enough.
+    """
+    labels = cluster_points(cloud.points, eps_m=eps_m, min_points=min_points, voxel_m=voxel_m)
+    sizes = _cluster_stats(labels)
+    return _result(cloud, labels, _choose(cloud, labels, sizes, "closest", min_cluster_points))
+
+
+def ssim_change_mask(
+    rgb_empty: NDArray[np.uint8],
+    rgb: NDArray[np.uint8],
+    *,
+    threshold: float = 0.5,
+    min_area_px: int = 200,
+) -> NDArray[np.bool_]:
+    """Filled regions where ``rgb`` differs structurally from the empty-cell image.
+
+    Args:
+        rgb_empty: (H, W, 3) calibration image of the cell without the part.
+        rgb: (H, W, 3) image with the part.
+        threshold: Pixels with SSIM below this are "changed".
+        min_area_px: Contours enclosing less area are discarded.
+
+    Returns:
+        (H, W) mask of the filled contour regions.
+    """
+    import cv2
+    from skimage.metrics import structural_similarity
+
+    if rgb_empty.shape != rgb.shape:
+        raise LocateError(
+            f"calibration image {rgb_empty.shape} and capture {rgb.shape} differ in size"
+        )
+    g0 = cv2.cvtColor(np.ascontiguousarray(rgb_empty), cv2.COLOR_RGB2GRAY)
+    g1 = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+    _, smap = structural_similarity(g0, g1, full=True, data_range=255)
+    binary = (smap < threshold).astype(np.uint8)
+    binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    keep = [c for c in contours if cv2.contourArea(c) >= min_area_px]
+    filled = np.zeros(binary.shape, dtype=np.uint8)
+    if keep:
+        cv2.drawContours(filled, keep, -1, color=1, thickness=cv2.FILLED)
+    return filled.astype(bool)
+
+
+def locate_small(
+    cloud: PixelCloud,
+    rgb: NDArray[np.uint8],
+    rgb_empty: NDArray[np.uint8],
+    *,
+    pick: Literal["closest", "largest"] = "largest",
+    threshold: float = 0.5,
+    eps_m: float = 0.02,
+    min_points: int = 10,
+    voxel_m: float = 0.005,
+    min_cluster_points: int = 200,
+) -> LocateResult:
+    """The part by SSIM change detection against the empty cell, then DBSCAN.
+
+    Args:
+        cloud: The capture's cloud.
+        rgb: (H, W, 3) the capture's colour image.
+        rgb_empty: (H, W, 3) calibration image of the empty cell, same camera pose.
+        pick: Keep the largest or the closest cluster of the changed region.
+        threshold: SSIM threshold of the change map.
+        eps_m: DBSCAN radius [m].
+        min_points: DBSCAN core count (voxels).
+        voxel_m: Voxel edge [m].
+        min_cluster_points: Smaller clusters are ignored.
+
+    Raises:
+        LocateError: if nothing changed or no cluster is big enough.
+    """
+    region = ssim_change_mask(rgb_empty, rgb, threshold=threshold)
+    if not region.any():
+        raise LocateError("the SSIM change map is empty: the image equals the empty cell")
+    inside = cloud.in_mask(region)
+    if not inside.any():
+        raise LocateError("the changed image region has no valid depth")
+    sub = np.nonzero(inside)[0]
+    sub_labels = cluster_points(
+        cloud.points[sub], eps_m=eps_m, min_points=min_points, voxel_m=voxel_m
+    )
+    labels = np.full(len(cloud), -1, dtype=np.int32)
+    labels[sub] = sub_labels
+    sizes = _cluster_stats(labels)
+    return _result(cloud, labels, _choose(cloud, labels, sizes, pick, min_cluster_points))

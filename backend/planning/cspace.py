@@ -1,0 +1,320 @@
+"""Configuration-space pre-planning (thesis ch. 4.2.1, Alg. 3; SPEC §5.4).
+
+For each waypoint pose p every analytic IK branch θ_p^i is found and kept when it is
+collision-free: Ω_p. Waypoints with an empty Ω_p are rejected (``unreachable`` when no
+branch exists, ``collision`` when all collide) and removed. From every start
+configuration k ∈ Ω_0 (the 8 branches and all their ±2π wraps) the chain steps greedily
+to the nearest configuration of Ω_{p+1} (NextBestConfig, the wrap of every joint chosen
+independently); a step longer than the threshold L breaks the chain there.
+GenCount(k) counts the waypoints reached and Cost(k) sums the joint-space steps. The
+start is chosen by the operator's strategy; waypoints after the chosen chain's break
+are rejected with reason ``joint_jump``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from backend.core.transforms import invert_T
+from backend.robot import UR10E, RobotDescription, expand_wraps, ik_flange, nearest_solution
+
+from .collision import CollisionChecker
+from .errors import NoPlanError, PlanInputError
+
+F64 = NDArray[np.float64]
+Strategy = Literal["closest", "longest", "shortest"]
+STRATEGIES: tuple[str, ...] = ("closest", "longest", "shortest")
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A waypoint left out of the plan.
+
+    Attributes:
+        index: Waypoint index in the raster path.
+        reason: ``unreachable``, ``collision`` or ``joint_jump``.
+        detail: Human-readable cause (colliding bodies, the jump size).
+    """
+
+    index: int
+    reason: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class StartCandidate:
+    """One start configuration of Alg. 3 and its chain.
+
+    Attributes:
+        q: (6,) start configuration [rad].
+        branch: IK branch index (0–7).
+        gen_count: Waypoints its chain reaches (the start included).
+        cost: Summed joint-space step length of the chain [rad].
+    """
+
+    q: F64
+    branch: int
+    gen_count: int
+    cost: float
+
+
+@dataclass(frozen=True)
+class CSpacePlan:
+    """Result of the pre-planning.
+
+    Attributes:
+        waypoint_index: (K,) raster waypoints in the plan, in order.
+        joint_path: (K, 6) configuration at each of them [rad].
+        candidates: Every start and its chain's GenCount and Cost.
+        chosen: Index of the chosen start in ``candidates``.
+        strategy: The start strategy used.
+        rejected: Waypoints left out, with the reason.
+        n_free: (M,) collision-free IK branches per raster waypoint (|Ω_p|).
+    """
+
+    waypoint_index: NDArray[np.int64]
+    joint_path: F64
+    candidates: tuple[StartCandidate, ...]
+    chosen: int
+    strategy: str
+    rejected: tuple[Rejection, ...]
+    n_free: NDArray[np.int64]
+
+
+def collision_free_sets(
+    T_base_tcp: ArrayLike,
+    checker: CollisionChecker,
+    *,
+    robot: RobotDescription = UR10E,
+) -> tuple[F64, NDArray[np.bool_], list[Rejection]]:
+    """Ω_p for every waypoint: IK branches (M, 8, 6), which are free (M, 8), rejections.
+
+    The tool's pose is fixed by the waypoint, so the tool is checked once per waypoint
+    (with the contact patch around the waypoint left out); the arm once per branch.
+    """
+    T = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    T_flange = T @ invert_T(checker.tool.T_flange_tcp)
+    ik = ik_flange(T_flange, robot=robot)
+    q, valid = ik.q, ik.valid
+    M = T.shape[0]
+    tool = checker.check_tool(T_flange, patch_centers=T[:, :3, 3])
+    mi, bi = np.nonzero(valid)
+    arm = checker.check(q[mi, bi], tool_env=False)
+    arm_free = np.zeros((M, 8), dtype=bool)
+    arm_free[mi, bi] = ~arm.collides
+    free = valid & arm_free & ~tool.collides[:, None]
+    names = checker.body_names
+    arm_body = np.full((M, 8), -1, dtype=np.int64)
+    arm_body[mi, bi] = arm.body
+    rejected = []
+    for i in np.nonzero(~free.any(axis=1))[0]:
+        if not valid[i].any():
+            rejected.append(Rejection(int(i), "unreachable", "no inverse-kinematics solution"))
+            continue
+        bodies = set()
+        if tool.collides[i]:
+            bodies.add(names[int(tool.body[i])])
+        bodies.update(names[int(b)] for b in arm_body[i][valid[i]] if b >= 0)
+        rejected.append(
+            Rejection(int(i), "collision", "every IK branch collides: " + ", ".join(sorted(bodies)))
+        )
+    return q, free, rejected
+
+
+def greedy_chains(
+    q_sets: F64,
+    free: NDArray[np.bool_],
+    starts: F64,
+    jump_threshold: float,
+    *,
+    new_segment: NDArray[np.bool_] | None = None,
+    robot: RobotDescription = UR10E,
+) -> tuple[NDArray[np.int64], F64, F64 | None]:
+    """Alg. 3 chains from many starts at once.
+
+    Args:
+        q_sets: (M, 8, 6) IK branches per waypoint (NaN where absent).
+        free: (M, 8) collision-free branches (every waypoint has at least one).
+        starts: (K, 6) start configurations at waypoint 0.
+        jump_threshold: L, the largest joint-space step (Euclidean) [rad].
+        new_segment: (M,) True where waypoint p starts a new raster segment; the step
+            into it is a transition between lines (the probe's x axis reverses on a
+            snake turn, so the wrist turns by π) and is not held to L.
+        robot: Supplies the joint limits for the wraps.
+
+    Returns:
+        GenCount (K,), Cost (K,) [rad], and for K = 1 the chain (GenCount, 6).
+    """
+    M = q_sets.shape[0]
+    K = starts.shape[0]
+    sets = np.where(free[..., None], q_sets, np.nan)
+    cur = starts.copy()
+    alive = np.ones(K, dtype=bool)
+    gen = np.ones(K, dtype=np.int64)
+    cost = np.zeros(K)
+    path = [cur[0].copy()] if K == 1 else None
+    for p in range(1, M):
+        idx = np.nonzero(alive)[0]
+        if idx.size == 0:
+            break
+        nxt = nearest_solution(np.broadcast_to(sets[p], (idx.size, 8, 6)), cur[idx], robot=robot)
+        step = np.linalg.norm(nxt - cur[idx], axis=1)
+        limit = np.inf if new_segment is not None and new_segment[p] else jump_threshold
+        ok = np.isfinite(step) & (step <= limit)
+        alive[idx[~ok]] = False
+        good = idx[ok]
+        cur[good] = nxt[ok]
+        gen[good] += 1
+        cost[good] += step[ok]
+        if path is not None and ok[0]:
+            path.append(cur[0].copy())
+    return gen, cost, (np.array(path) if path is not None else None)
+
+
+def choose_start(candidates: list[StartCandidate], strategy: str, q_current: F64 | None) -> int:
+    """Index of the start the strategy picks.
+
+    ``closest``: nearest to the current configuration (ties: longer chain).
+    ``longest``: the largest GenCount (ties: nearest to the current configuration).
+    ``shortest``: the least Cost among the starts with the largest GenCount.
+    """
+    if strategy not in STRATEGIES:
+        raise PlanInputError(
+            f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}", field="strategy"
+        )
+    gen = np.array([c.gen_count for c in candidates])
+    cost = np.array([c.cost for c in candidates])
+    ref = np.zeros(6) if q_current is None else np.asarray(q_current, dtype=np.float64)
+    dist = np.array([np.linalg.norm(c.q - ref) for c in candidates])
+    if strategy == "closest":
+        return int(np.lexsort((-gen, dist))[0])
+    full = gen == gen.max()
+    if strategy == "longest":
+        return int(np.lexsort((cost, np.where(full, dist, np.inf)))[0])
+    return int(np.lexsort((dist, np.where(full, cost, np.inf)))[0])
+
+
+def preplan(
+    T_base_tcp: ArrayLike,
+    checker: CollisionChecker,
+    *,
+    strategy: str = "longest",
+    q_current: ArrayLike | None = None,
+    jump_threshold: float = 0.5,
+    segment: ArrayLike | None = None,
+    transition_resolution_rad: float = 0.01,
+    robot: RobotDescription = UR10E,
+) -> CSpacePlan:
+    """Collision-free joint path over the waypoints by Alg. 3.
+
+    Args:
+        T_base_tcp: (M, 4, 4) waypoint tool poses in execution order.
+        checker: The collision checker of the capture's environment.
+        strategy: ``closest``, ``longest`` or ``shortest`` (see :func:`choose_start`).
+        q_current: (6,) the robot's configuration now (the capture pose) [rad].
+        jump_threshold: L, the largest joint-space step between waypoints [rad].
+        segment: (M,) raster segment of each waypoint; steps between segments are
+            transitions, not held to L but checked along their joint-space line (the
+            contact patch moving with the tcp) at ``transition_resolution_rad``.
+        transition_resolution_rad: Check resolution of transitions [rad].
+        robot: Arm description.
+
+    Raises:
+        NoPlanError: when no waypoint has a collision-free configuration.
+        PlanInputError: for an unknown strategy or a non-positive threshold.
+    """
+    if strategy not in STRATEGIES:
+        raise PlanInputError(
+            f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}", field="strategy"
+        )
+    if not jump_threshold > 0:
+        raise PlanInputError(
+            f"jump_threshold must be > 0 rad, got {jump_threshold}", field="jump_threshold"
+        )
+    q_sets, free, rejected = collision_free_sets(T_base_tcp, checker, robot=robot)
+    keep = np.nonzero(free.any(axis=1))[0]
+    if keep.size == 0:
+        reasons = sorted({r.reason for r in rejected})
+        raise NoPlanError(f"no waypoint has a collision-free configuration ({', '.join(reasons)})")
+    qs, fs = q_sets[keep], free[keep]
+    branches = np.nonzero(fs[0])[0]
+    starts, src = expand_wraps(qs[0, branches], robot=robot, return_index=True)
+    T_all = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    seg = np.zeros(T_all.shape[0], np.int64) if segment is None else np.asarray(segment)
+    new_seg = np.r_[False, seg[keep][1:] != seg[keep][:-1]]
+    gen, cost, _ = greedy_chains(qs, fs, starts, jump_threshold, new_segment=new_seg, robot=robot)
+    cands = [
+        StartCandidate(starts[k], int(branches[src[k]]), int(gen[k]), float(cost[k]))
+        for k in range(starts.shape[0])
+    ]
+    qc = None if q_current is None else np.asarray(q_current, dtype=np.float64)
+    chosen = choose_start(cands, strategy, qc)
+    _, _, chain = greedy_chains(
+        qs, fs, starts[chosen : chosen + 1], jump_threshold, new_segment=new_seg, robot=robot
+    )
+    assert chain is not None
+    n = chain.shape[0]
+    broken = _first_bad_transition(
+        checker, chain, T_all[keep[:n], :3, 3], new_seg[:n], transition_resolution_rad
+    )
+    if broken is not None:
+        n = broken
+        chain = chain[:n]
+        first = int(keep[n])
+        rejected.append(
+            Rejection(
+                first, "collision", "the joint-space transition from the previous line collides"
+            )
+        )
+        rejected.extend(
+            Rejection(int(i), "joint_jump", f"after the chain broke at waypoint {first}")
+            for i in keep[n + 1 :]
+        )
+    elif n < keep.size:
+        step = np.linalg.norm(
+            nearest_solution(np.where(fs[n, :, None], qs[n], np.nan), chain[-1], robot=robot)
+            - chain[-1]
+        )
+        first = int(keep[n])
+        rejected.append(
+            Rejection(
+                first, "joint_jump", f"joint-space step {step:.3f} rad > L = {jump_threshold} rad"
+            )
+        )
+        rejected.extend(
+            Rejection(int(i), "joint_jump", f"after the chain broke at waypoint {first}")
+            for i in keep[n + 1 :]
+        )
+    rejected.sort(key=lambda r: r.index)
+    return CSpacePlan(
+        waypoint_index=keep[:n].astype(np.int64),
+        joint_path=chain,
+        candidates=tuple(cands),
+        chosen=chosen,
+        strategy=strategy,
+        rejected=tuple(rejected),
+        n_free=free.sum(axis=1).astype(np.int64),
+    )
+
+
+def _first_bad_transition(
+    checker: CollisionChecker,
+    chain: F64,
+    points: F64,
+    new_segment: NDArray[np.bool_],
+    resolution_rad: float,
+) -> int | None:
+    """Index of the first chain step into a new segment whose joint line collides."""
+    for p in np.nonzero(new_segment)[0]:
+        a, b = chain[p - 1], chain[p]
+        k = max(int(np.ceil(np.max(np.abs(b - a)) / resolution_rad)), 1) + 1
+        t = np.linspace(0.0, 1.0, k)[:, None]
+        states = a + t * (b - a)
+        patch = points[p - 1] + t * (points[p] - points[p - 1])
+        if not np.all(checker.free(states, patch_centers=patch)):
+            return int(p)
+    return None

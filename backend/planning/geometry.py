@@ -1,0 +1,233 @@
+"""Robot + tool collision geometry: primitives (capsules, boxes) and their sphere covers.
+
+Frames: index 0–6 are the link frames of :func:`backend.robot.link_poses` (``base`` …
+``wrist_3_link``), index 7 is the flange (tool bodies are given in it). Every primitive
+is covered by spheres whose union contains it, so a sphere test that finds no contact
+proves there is none (conservative), and an exact test on the primitive settles the rest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.robot import (
+    UR10E,
+    RobotDescription,
+    ToolCalibration,
+    collision_capsules,
+    link_poses,
+    tool_boxes,
+)
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+FLANGE = 7
+"""Frame index of the flange (tool bodies)."""
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """One collision body.
+
+    Attributes:
+        name: Link or tool body name.
+        frame: Frame index (0–6 link frames, 7 flange).
+        kind: ``"capsule"`` or ``"box"``.
+        T_frame_prim: (4, 4) pose of the primitive in its frame; a capsule's segment
+            runs along its z axis, centred, a box is centred on it.
+        half_length: Capsule half segment length [m] (0 for boxes).
+        radius: Capsule radius [m] (0 for boxes).
+        half_extents: (3,) box half sizes [m] (zeros for capsules).
+    """
+
+    name: str
+    frame: int
+    kind: str
+    T_frame_prim: F64
+    half_length: float
+    radius: float
+    half_extents: F64
+
+    @property
+    def is_tool(self) -> bool:
+        return self.frame == FLANGE
+
+
+@dataclass(frozen=True)
+class SphereModel:
+    """Spheres covering every primitive.
+
+    Attributes:
+        primitives: The bodies.
+        frame: (S,) frame index of each sphere.
+        center_local: (S, 3) centre in its frame [m].
+        radius: (S,) radius [m].
+        prim: (S,) index of the primitive each sphere covers.
+        bound_center: (P, 3) centre of each primitive's bounding sphere in its frame.
+        bound_radius: (P,) radius of that bounding sphere [m].
+        self_pairs: (Q, 2) primitive index pairs tested for self-collision.
+    """
+
+    primitives: tuple[Primitive, ...]
+    frame: I64
+    center_local: F64
+    radius: F64
+    prim: I64
+    bound_center: F64
+    bound_radius: F64
+    self_pairs: I64
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.primitives)
+
+
+def _z_to(v: F64) -> F64:
+    """Rotation (3, 3) taking +z to the unit vector v."""
+    z = v / np.linalg.norm(v)
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def primitives(tool: ToolCalibration, robot: RobotDescription = UR10E) -> list[Primitive]:
+    """Arm capsules (``collision_capsules``) and tool boxes (probe face excluded)."""
+    names = robot.link_names
+    out: list[Primitive] = []
+    for i, c in enumerate(collision_capsules(robot)):
+        seg = c.p1 - c.p0
+        L = float(np.linalg.norm(seg))
+        T = np.eye(4)
+        T[:3, :3] = _z_to(seg) if L > 1e-9 else np.eye(3)
+        T[:3, 3] = 0.5 * (c.p0 + c.p1)
+        out.append(
+            Primitive(
+                f"{c.link}#{i}", names.index(c.link), "capsule", T, 0.5 * L, c.radius, np.zeros(3)
+            )
+        )
+    for b in tool_boxes(tool):
+        out.append(
+            Primitive(
+                b.name,
+                FLANGE,
+                "box",
+                np.asarray(b.T_flange_box),
+                0.0,
+                0.0,
+                np.asarray(b.half_extents),
+            )
+        )
+    return out
+
+
+def _capsule_spheres(p: Primitive, spacing_factor: float) -> tuple[F64, F64]:
+    r, h = p.radius, p.half_length
+    n = max(int(np.ceil(2 * h / (spacing_factor * r))), 1) + 1 if h > 0 else 1
+    z = np.linspace(-h, h, n)
+    s = (2 * h / (n - 1)) if n > 1 else 0.0
+    R = np.sqrt(r * r + (0.5 * s) ** 2)  # covers the capsule between neighbouring centres
+    c = np.zeros((n, 3))
+    c[:, 2] = z
+    return c, np.full(n, R)
+
+
+def _box_spheres(p: Primitive, cell_m: float) -> tuple[F64, F64]:
+    he = p.half_extents
+    n = np.maximum(np.ceil(2 * he / cell_m).astype(int), 1)
+    cell = 2 * he / n
+    axes = [np.linspace(-he[k] + cell[k] / 2, he[k] - cell[k] / 2, n[k]) for k in range(3)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    # The sphere circumscribing each cell: the union covers the box.
+    return g, np.full(g.shape[0], 0.5 * float(np.linalg.norm(cell)))
+
+
+def build_sphere_model(
+    tool: ToolCalibration,
+    robot: RobotDescription = UR10E,
+    *,
+    capsule_spacing: float = 0.75,
+    box_cell_m: float = 0.02,
+    min_link_separation: int = 3,
+) -> SphereModel:
+    """Cover the arm and tool by spheres.
+
+    Args:
+        tool: Tool calibration (its bodies and probe body; the face is excluded).
+        robot: Arm description.
+        capsule_spacing: Sphere spacing along a capsule in units of its radius; the
+            covering radius grows by the factor ``sqrt(1 + spacing²/4)``.
+        box_cell_m: Largest cell edge of a box's cover [m].
+        min_link_separation: Self-collision is tested between bodies whose frames are at
+            least this many links apart (neighbours overlap at the joints by design).
+    """
+    prims = primitives(tool, robot)
+    frames, centres, radii, owner = [], [], [], []
+    bc, br = [], []
+    for k, p in enumerate(prims):
+        c, r = (
+            _capsule_spheres(p, capsule_spacing)
+            if p.kind == "capsule"
+            else _box_spheres(p, box_cell_m)
+        )
+        c_frame = c @ p.T_frame_prim[:3, :3].T + p.T_frame_prim[:3, 3]
+        frames.append(np.full(len(r), p.frame))
+        centres.append(c_frame)
+        radii.append(r)
+        owner.append(np.full(len(r), k))
+        bc.append(p.T_frame_prim[:3, 3])
+        br.append(float(np.max(np.linalg.norm(c_frame - p.T_frame_prim[:3, 3], axis=1) + r)))
+    pairs = [
+        (i, j)
+        for i in range(len(prims))
+        for j in range(i + 1, len(prims))
+        if abs(prims[i].frame - prims[j].frame) >= min_link_separation
+    ]
+    return SphereModel(
+        primitives=tuple(prims),
+        frame=np.concatenate(frames).astype(np.int64),
+        center_local=np.concatenate(centres),
+        radius=np.concatenate(radii),
+        prim=np.concatenate(owner).astype(np.int64),
+        bound_center=np.array(bc),
+        bound_radius=np.array(br),
+        self_pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
+    )
+
+
+def frame_poses(q: F64, robot: RobotDescription = UR10E) -> F64:
+    """(N, 8, 4, 4) poses of the 7 link frames and the flange for configurations (N, 6)."""
+    L = link_poses(q, robot)
+    out = np.empty((L.shape[0], 8, 4, 4))
+    out[:, :7] = L
+    out[:, 7] = L[:, 6] @ robot.link_to_dh(5)
+    return out
+
+
+def transform_local(T: F64, frame: I64, local: F64) -> F64:
+    """World positions (N, S, 3) of points (S, 3) fixed in frames ``frame`` (S,) of poses T (N, F, 4, 4)."""
+    out = np.empty((T.shape[0], frame.shape[0], 3))
+    for f in np.unique(frame):
+        sel = frame == f
+        # (N, 3, 3) @ (3, k) -> (N, 3, k): one matmul per frame instead of a gather per point
+        out[:, sel] = np.swapaxes(T[:, f, :3, :3] @ local[sel].T, 1, 2) + T[:, f, None, :3, 3]
+    return out
+
+
+def point_primitive_distance(p: Primitive, T_base_frame: F64, points: F64) -> F64:
+    """Exact distance (M,) [m] from points (M, 3) to a primitive posed by its frame (4, 4).
+
+    Negative inside a capsule (distance to the axis minus radius); zero inside a box.
+    """
+    T = T_base_frame @ p.T_frame_prim
+    local = (points - T[:3, 3]) @ T[:3, :3]
+    if p.kind == "capsule":
+        z = np.clip(local[:, 2], -p.half_length, p.half_length)
+        d = local.copy()
+        d[:, 2] -= z
+        return np.asarray(np.linalg.norm(d, axis=1) - p.radius)
+    excess = np.maximum(np.abs(local) - p.half_extents, 0.0)
+    return np.asarray(np.linalg.norm(excess, axis=1))
