@@ -57,6 +57,7 @@ class OperatorApp:
         self.board: geo.ImageBoard | None = None
         self.roi: RoiEditor | None = None
         self.kinds: set[str] = set()
+        self.part_id: str | None = None
         self.busy = False
 
         server.scene.set_up_direction("+z")
@@ -78,6 +79,7 @@ class OperatorApp:
         with gui.add_folder("1 · Cell"):
             self.scene_dd = gui.add_dropdown("Scene", options=("hull_section",))
             self.station_dd = gui.add_dropdown("Station", options=("0",))
+            self.part_qr = gui.add_text("Part QR", initial_value="")
             self.stride = gui.add_slider("Cloud stride", min=1, max=8, step=1, initial_value=1)
             self.capture_btn = gui.add_button("Capture", icon=viser.Icon.CAMERA)
         with gui.add_folder("2 · Region"):
@@ -176,7 +178,8 @@ class OperatorApp:
     def _capture(self) -> None:
         scene, station = self.scene_dd.value, int(self.station_dd.value)
         self.set_status(f"capturing at station {station} …")
-        job_id = self.api.simulate_capture(scene=scene, station=station)
+        self.part_id = self._lookup_part()
+        job_id = self.api.simulate_capture(scene=scene, station=station, part_id=self.part_id)
         outcome = self.api.follow(job_id, self._progress_status("capture"))
         if outcome.state != "succeeded" or not outcome.result:
             raise ViewerError(f"capture job {job_id} {outcome.state}: {outcome.error}")
@@ -187,6 +190,14 @@ class OperatorApp:
             f"capture `{capture_id}`: {cap.intrinsics.width}×{cap.intrinsics.height}. "
             "Tick **Draw on image** and click the region's corners."
         )
+
+    def _lookup_part(self) -> str | None:
+        """The part carrying the QR payload typed in the GUI (None when empty)."""
+        payload = str(self.part_qr.value).strip()
+        if not payload:
+            return None
+        part = self.api.get_json("/api/v1/parts/by-qr", payload=payload)
+        return str(part["id"])
 
     def _progress_status(self, what: str) -> Callable[[dict[str, Any]], None]:
         def on_event(ev: dict[str, Any]) -> None:

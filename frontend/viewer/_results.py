@@ -63,43 +63,36 @@ class PlanView:
     summary: str = ""
 
 
-def _arr(doc: dict[str, Any], *keys: str, width: int = 3) -> F64:
-    for k in keys:
-        if k in doc and doc[k] is not None:
-            return np.asarray(doc[k], dtype=np.float64).reshape(-1, width)
-    return np.zeros((0, width))
-
-
 def plan_from_document(plan_id: str, doc: dict[str, Any]) -> PlanView:
-    """A :class:`PlanView` from a plan document (JSON of docs/plan-format.md)."""
-    wps = doc.get("waypoints")
-    if isinstance(wps, list) and wps and isinstance(wps[0], dict):
-        ok = [w for w in wps if not w.get("rejected", False)]
-        bad = [w for w in wps if w.get("rejected", False)]
-        points = np.asarray([w["p"] for w in ok], dtype=np.float64).reshape(-1, 3)
-        normals = np.asarray([w["n"] for w in ok], dtype=np.float64).reshape(-1, 3)
-        rejected = np.asarray([w["p"] for w in bad], dtype=np.float64).reshape(-1, 3)
-    else:
-        points = _arr(doc, "points", "waypoints")
-        normals = _arr(doc, "normals")
-        rejected = _arr(doc, "rejected_points", "rejected")
-    if normals.shape != points.shape:
-        normals = np.zeros_like(points)
-    q = doc.get("q_start")
-    return PlanView(
-        plan_id=plan_id,
-        points=points,
-        normals=normals,
-        rejected=rejected,
-        q_start=None if q is None else np.asarray(q, dtype=np.float64).reshape(6),
-        summary=str(doc.get("summary", "")),
+    """A :class:`PlanView` from a ``plan.json`` document (docs/plan-format.md).
+
+    ``waypoints`` are the kept waypoints (``p``, ``n`` in the base frame), ``rejected`` the
+    waypoints no collision-free configuration reaches, ``joint_path[0]`` the start.
+    """
+    wps = doc.get("waypoints") or []
+    points = np.asarray([w["p"] for w in wps], dtype=np.float64).reshape(-1, 3)
+    normals = np.asarray([w["n"] for w in wps], dtype=np.float64).reshape(-1, 3)
+    rejected = np.asarray([r["p"] for r in doc.get("rejected") or []], dtype=np.float64).reshape(
+        -1, 3
     )
+    joint_path = doc.get("joint_path") or []
+    q_start = np.asarray(joint_path[0], dtype=np.float64).reshape(6) if joint_path else None
+    parts = []
+    if doc.get("strategy"):
+        parts.append(f"Start: {doc['strategy']}.")
+    ap = doc.get("approach")
+    if ap:
+        parts.append(
+            f"Approach {ap.get('duration_s', 0):.1f} s"
+            + (" (RRT-Connect)." if ap.get("used_rrt") else " (joint line).")
+        )
+    return PlanView(plan_id, points, normals, rejected, q_start, " ".join(parts))
 
 
 def fetch_plan(api: ApiClient, result: dict[str, Any]) -> PlanView:
     """The plan a ``plan`` job made, from its result (inline, or its JSON artifact)."""
     plan_id = str(result.get("plan_id") or result.get("id") or "")
-    if "waypoints" in result or "points" in result:
+    if isinstance(result.get("waypoints"), list):
         return plan_from_document(plan_id, result)
     digest = result.get("plan_digest") or result.get("document_digest")
     if not digest:

@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 STATE_HZ = 30.0
 """Most robot updates per second sent to the browser (the scan publishes at >= 20 Hz)."""
 
-START_STRATEGIES = ("closest", "longest", "least_travel")
+START_STRATEGIES = ("longest", "closest", "shortest")
+"""Alg. 3 start choice: longest collision-free chain, closest to now, least joint travel."""
 
 
 class WorkflowPanels:
@@ -105,18 +106,14 @@ class WorkflowPanels:
             "direction": self.direction.value,
             "spacing_m": float(self.spacing.value) / 1000.0,
             "step_m": float(self.step.value) / 1000.0,
-            "speed_m_s": float(self.speed.value) / 1000.0,
-            "start": self.start.value,
-            "scene": app.scene_dd.value,
-            "station": int(app.station_dd.value),
-            "q_current": app.robot.q.tolist(),
+            "strategy": self.start.value,
         }
 
     def _plan(self) -> None:
         app = self.app
         params = self.plan_params()
         app.set_status("planning …")
-        job_id = app.api.submit_job("plan", params)
+        job_id = app.api.submit_job("plan", params, part_id=app.part_id)
         outcome = app.api.follow(job_id, app._progress_status("plan"))
         if outcome.state != "succeeded" or outcome.result is None:
             raise ViewerError(f"plan job {job_id} {outcome.state}: {outcome.error}")
@@ -187,7 +184,7 @@ class WorkflowPanels:
         self._path = []
         reset_group(app.server, "/scan")
         self.progress.value = 0.0  # type: ignore[misc]
-        job_id = app.api.submit_job("scan", params)
+        job_id = app.api.submit_job("scan", params, part_id=self.app.part_id)
         self.scan_job = job_id
         app.set_status(f"scan `{job_id}` running …")
         outcome = app.api.follow(job_id, self._on_scan_event)
