@@ -1,1 +1,38 @@
-"""control stage."""
+"""Scan execution: force-coupled, laser-corrected contact scanning (thesis Alg. 4, SPEC §5.6).
+
+Pure-numpy control laws, one per module (:mod:`.force`, :mod:`.orientation`,
+:mod:`.translation`, :mod:`.safety`, :mod:`.timing`), the loop that runs them at the
+robot's control period (:class:`ContactScanner`), the recording, and the scan output
+directory (:func:`write_scan_dir`). Only ``backend.hardware`` Protocols are used.
+"""
+
+from .errors import ControlError as ControlError
+from .errors import PlanFormatError as PlanFormatError
+from .errors import ProtectiveStopError as ProtectiveStopError
+from .force import ForceGains as ForceGains
+from .force import PIState as PIState
+from .force import compliant_velocity as compliant_velocity
+from .force import dominant_axis as dominant_axis
+from .force import normal_force_n as normal_force_n
+from .force import pi_force_step as pi_force_step
+from .orientation import damped_angular_velocity as damped_angular_velocity
+from .orientation import laser_plane_normal_tcp as laser_plane_normal_tcp
+from .orientation import minimal_rotation as minimal_rotation
+from .orientation import orientation_error as orientation_error
+from .orientation import surface_rotation as surface_rotation
+from .plan import ScanPlan as ScanPlan
+from .plan import load_plan as load_plan
+from .plan import plan_from_dict as plan_from_dict
+from .recorder import STAGES as STAGES
+from .recorder import Recorder as Recorder
+from .safety import SafetyLimits as SafetyLimits
+from .safety import check_limits as check_limits
+from .scanner import ContactScanner as ContactScanner
+from .scanner import ScanConfig as ScanConfig
+from .scanner import ScanResult as ScanResult
+from .timing import LoopTimer as LoopTimer
+from .translation import TangentStep as TangentStep
+from .translation import along_track_distance as along_track_distance
+from .translation import project_tangent as project_tangent
+from .translation import tangent_velocity as tangent_velocity
+from .translation import waypoint_reached as waypoint_reached
