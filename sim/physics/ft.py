@@ -1,0 +1,45 @@
+"""The simulated flange force/torque sensor (implements ``backend.hardware.ForceTorqueSensor``).
+
+It reads the contact wrench the part exerts on the tool (as a gravity-compensated sensor
+would), expressed about the tcp in the tcp frame, plus white noise from a seeded generator.
+Convention: pressing the probe along +tool z into the part reads **Fz < 0** (the part pushes
+back along -z); a 50 N press reads Fz ≈ -50 N.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from .world import PhysicsCell
+
+
+class SimForceTorqueSensor:
+    """Noisy contact wrench of a :class:`PhysicsCell`.
+
+    Args:
+        cell: The cell whose probe contact is measured.
+        seed: Seed of the noise generator (runs are bit-identical for a seed).
+        sigma_force_n: Force noise 1σ [N].
+        sigma_torque_nm: Torque noise 1σ [N·m].
+    """
+
+    def __init__(
+        self,
+        cell: PhysicsCell,
+        *,
+        seed: int = 0,
+        sigma_force_n: float = 0.05,
+        sigma_torque_nm: float = 0.002,
+    ) -> None:
+        self.cell = cell
+        self.rng = np.random.default_rng(seed)
+        self.sigma = np.array([sigma_force_n] * 3 + [sigma_torque_nm] * 3)
+
+    def read_wrench(self) -> NDArray[np.float64]:
+        """Wrench (6,) (Fx, Fy, Fz, Tx, Ty, Tz) in the tcp frame [N, N·m]."""
+        w = self.cell.contact_wrench_tcp()
+        return np.asarray(w + self.rng.normal(0.0, 1.0, 6) * self.sigma, dtype=np.float64)

@@ -1,0 +1,239 @@
+"""The simulated UR10e behind :class:`backend.hardware.Robot`, at a 500 Hz control period.
+
+The arm behaves as a position-controlled industrial arm: every control period the
+commanded motion is turned into joint velocities, limited (speed, acceleration, range) and
+integrated; MuJoCo steps the sprung probe and its contact in between. Time is the count of
+periods (no wall clock), so a run is a pure function of its commands.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from backend.hardware import RobotState
+from backend.robot import UR10E, RobotDescription
+
+from .errors import PhysicsError
+from .ft import SimForceTorqueSensor
+from .world import PhysicsCell
+
+F64 = NDArray[np.float64]
+Mode = Literal["hold", "position", "velocity", "tcp_velocity", "stop"]
+
+
+@dataclass(frozen=True)
+class LimitFlags:
+    """Which limits shaped the last control period's motion.
+
+    Attributes:
+        velocity: A joint speed command exceeded ``v_max`` and was scaled down.
+        acceleration: The change of speed exceeded ``a_max · period`` and was scaled down.
+        position: A joint reached its range limit and was stopped there.
+    """
+
+    velocity: bool = False
+    acceleration: bool = False
+    position: bool = False
+
+    @property
+    def any(self) -> bool:
+        """True when any limit was active."""
+        return self.velocity or self.acceleration or self.position
+
+
+def dls_joint_velocities(J: F64, twist: F64, damping: float) -> F64:
+    """Damped least squares ``qd = Jᵀ (J Jᵀ + λ² I)⁻¹ twist``.
+
+    Args:
+        J: Jacobian (6, 6) [v; ω] in the base frame.
+        twist: Desired tcp twist (6,) [m/s, rad/s].
+        damping: λ [-]; bounds joint speeds near singularities.
+    """
+    A = J @ J.T + (damping**2) * np.eye(6)
+    return np.asarray(J.T @ np.linalg.solve(A, twist), dtype=np.float64)
+
+
+class SimRobot:
+    """A simulated arm in a :class:`PhysicsCell` (implements ``backend.hardware.Robot``).
+
+    Args:
+        cell: The physics cell to drive.
+        q0: Initial joint positions (6,) [rad].
+        seed: Seed of the F/T sensor noise.
+        control_period_s: Control period [s] (UR RTDE: 0.002).
+        robot: Arm description (limits).
+        dls_damping: Damping λ of the Cartesian velocity solve.
+        ft_noise: (σ_force [N], σ_torque [N·m]) of the F/T sensor.
+    """
+
+    def __init__(
+        self,
+        cell: PhysicsCell,
+        *,
+        q0: ArrayLike | None = None,
+        seed: int = 0,
+        control_period_s: float = 0.002,
+        robot: RobotDescription = UR10E,
+        dls_damping: float = 0.01,
+        ft_noise: tuple[float, float] = (0.05, 0.002),
+    ) -> None:
+        n = round(control_period_s / cell.timestep_s)
+        if n < 1 or abs(n * cell.timestep_s - control_period_s) > 1e-12:
+            raise PhysicsError(
+                f"control period must be a multiple of the physics step {cell.timestep_s} s, "
+                f"got {control_period_s}"
+            )
+        self.cell = cell
+        self._period = float(control_period_s)
+        self.robot = robot
+        self.dls_damping = dls_damping
+        self.ft = SimForceTorqueSensor(
+            cell, seed=seed, sigma_force_n=ft_noise[0], sigma_torque_nm=ft_noise[1]
+        )
+        self._callbacks: list[Callable[[RobotState], None]] = []
+        self._q: F64 = np.zeros(6)
+        self._qd: F64 = np.zeros(6)
+        self._mode: Mode = "hold"
+        self._target: F64 = np.zeros(6)
+        self._cycle = 0
+        self.limit_flags = LimitFlags()
+        self.limit_events = 0
+        self.reset(np.zeros(6) if q0 is None else q0)
+
+    # --- Robot protocol ---------------------------------------------------------------
+    @property
+    def control_period_s(self) -> float:
+        """Control period [s]."""
+        return self._period
+
+    def state(self) -> RobotState:
+        """The state after the last :meth:`sync`."""
+        return self._state
+
+    def command_joint_positions(self, q: NDArray[np.float64]) -> None:
+        """Servo towards joint positions (6,) [rad] as fast as the limits allow."""
+        self._mode, self._target = "position", self._vec(q, "q")
+
+    def command_joint_velocities(self, qd: NDArray[np.float64]) -> None:
+        """Joint speeds (6,) [rad/s]."""
+        self._mode, self._target = "velocity", self._vec(qd, "qd")
+
+    def command_tcp_velocity(self, twist_base: NDArray[np.float64]) -> None:
+        """TCP twist (6,) (vx, vy, vz, wx, wy, wz) in the base frame [m/s, rad/s] (DLS)."""
+        self._mode, self._target = "tcp_velocity", self._vec(twist_base, "twist_base")
+
+    def stop(self) -> None:
+        """Decelerate to rest at the acceleration limit (protective stop)."""
+        self._mode, self._target = "stop", np.zeros(6)
+
+    def sync(self) -> RobotState:
+        """Advance one control period and return the new state."""
+        T = self._period
+        qd_cmd = self._desired_velocity()
+        qd, flags = self._limit(qd_cmd)
+        q0 = self._q
+        q1 = q0 + qd * T
+        lo, hi = self.robot.q_min, self.robot.q_max
+        out = (q1 < lo) | (q1 > hi)
+        if np.any(out):
+            q1 = np.clip(q1, lo, hi)
+            qd = np.where(out, (q1 - q0) / T, qd)
+            flags = LimitFlags(flags.velocity, flags.acceleration, True)
+        self.cell.advance(q0, qd, T)
+        self._q, self._qd = q1, qd
+        self.limit_flags = flags
+        if flags.any:
+            self.limit_events += 1
+        self._cycle += 1
+        self._state = self._make_state()
+        for cb in self._callbacks:
+            cb(self._state)
+        return self._state
+
+    # --- extras -----------------------------------------------------------------------
+    def reset(self, q: ArrayLike) -> None:
+        """Put the arm at rest at ``q`` (6,) [rad], time zero, holding position."""
+        self._q = self._vec(q, "q")
+        self._qd = np.zeros(6)
+        self._mode = "hold"
+        self._target = self._q.copy()
+        self._cycle = 0
+        self.limit_flags = LimitFlags()
+        self.limit_events = 0
+        self.cell.reset(self._q)
+        self._state = self._make_state()
+
+    def pose_fn(self, frame: Literal["tcp", "flange", "face"] = "tcp") -> Callable[[], F64]:
+        """A callable returning the current pose (4, 4) of a frame in the base frame.
+
+        Hand it to the laser array or UT probe models that take a pose callable.
+        """
+        getters = {
+            "tcp": self.cell.T_base_tcp,
+            "flange": self.cell.T_base_flange,
+            "face": self.cell.T_base_face,
+        }
+        if frame not in getters:
+            raise PhysicsError(f"frame must be one of {sorted(getters)}, got {frame!r}")
+        return getters[frame]
+
+    def add_sync_callback(self, fn: Callable[[RobotState], None]) -> None:
+        """Call ``fn(state)`` after every control period (sensor sampling hooks)."""
+        self._callbacks.append(fn)
+
+    @property
+    def cycle(self) -> int:
+        """Control periods since the last reset."""
+        return self._cycle
+
+    # --- internals --------------------------------------------------------------------
+    @staticmethod
+    def _vec(v: ArrayLike, name: str) -> F64:
+        a = np.asarray(v, dtype=np.float64)
+        if a.shape != (6,) or not np.all(np.isfinite(a)):
+            raise PhysicsError(f"{name} must be 6 finite numbers, got shape {a.shape}")
+        return a.copy()
+
+    def _desired_velocity(self) -> F64:
+        if self._mode == "hold":
+            return np.zeros(6)
+        if self._mode == "velocity":
+            return self._target
+        if self._mode == "stop":
+            return np.zeros(6)
+        if self._mode == "tcp_velocity":
+            return dls_joint_velocities(self.cell.tcp_jacobian(), self._target, self.dls_damping)
+        # Position servo: the fastest speed that can still brake to rest at the target.
+        e = self._target - self._q
+        a = self.robot.a_max
+        v = np.sign(e) * np.minimum(np.abs(e) / self._period, np.sqrt(2.0 * a * np.abs(e)))
+        return np.asarray(v, dtype=np.float64)
+
+    def _limit(self, qd_cmd: F64) -> tuple[F64, LimitFlags]:
+        """Scale a command uniformly (keeps Cartesian direction) into the speed/accel limits."""
+        vmax, amax, T = self.robot.v_max, self.robot.a_max, self._period
+        qd = qd_cmd.copy()
+        s_v = float(np.min(vmax / np.maximum(np.abs(qd), 1e-300)))
+        vel = s_v < 1.0
+        if vel:
+            qd *= s_v
+        dq = qd - self._qd
+        s_a = float(np.min(amax * T / np.maximum(np.abs(dq), 1e-300)))
+        acc = s_a < 1.0
+        if acc:
+            qd = self._qd + dq * s_a
+        return qd, LimitFlags(vel, acc, False)
+
+    def _make_state(self) -> RobotState:
+        return RobotState(
+            t_s=self._cycle * self._period,
+            q=self._q.copy(),
+            qd=self._qd.copy(),
+            T_base_tcp=self.cell.T_base_tcp(),
+            wrench_tcp=self.ft.read_wrench(),
+        )
