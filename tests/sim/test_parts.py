@@ -113,4 +113,7 @@ def test_marker_texture_and_corners_on_the_surface() -> None:
 def test_specular_regions() -> None:
     world = build_world(load_scene("hull_section"))
     s = world.part.specular[0].T_part_patch[:3, 3]
-    assert world.part.specular_at(np.array([s, s + np.array([0, 0, 0.3])])).tolist() == [True, False]
+    assert world.part.specular_at(np.array([s, s + np.array([0, 0, 0.3])])).tolist() == [
+        True,
+        False,
+    ]
