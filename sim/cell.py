@@ -151,6 +151,8 @@ class QuasiStaticRobot:
         self._face_tcp = np.column_stack([A.ravel(), B.ravel(), np.zeros(A.size)])
         self._face_width = float(min(tool.probe_face_size))
         self._lookback = 0.03
+        self._T_tcp_flange = invert_T(tool.T_flange_tcp)
+        self._T_tcp_laser = self._T_tcp_flange[None] @ np.asarray(tool.T_flange_laser, float)
         self._q = np.zeros(6)
         self._qd = np.zeros(6)
         self._cycle = 0
@@ -227,9 +229,6 @@ class QuasiStaticRobot:
         return self._truth
 
     # --- internals --------------------------------------------------------------------
-    @property
-    def _T_tcp_flange(self) -> F64:
-        return invert_T(self.tool.T_flange_tcp)
 
     @staticmethod
     def _vec(v: ArrayLike, name: str) -> F64:
@@ -265,15 +264,26 @@ class QuasiStaticRobot:
         return qd
 
     def _update_contact(self) -> None:
+        """Pose, Jacobian, probe contact and laser hits of the new configuration.
+
+        The face rays and the laser beams go to the ray caster in one call.
+        """
         self._T_tcp = self.model.frame_pose(self._q, "tcp")
         self._J = self.model.jacobian(self._q, "tcp")
         R, p = self._T_tcp[:3, :3], self._T_tcp[:3, 3]
         z = R[:, 2]
-        origins_base = self._face_tcp @ R.T + p - self._lookback * z
-        oc = transform_points(self.T_cell_base, origins_base)
-        zc = self.T_cell_base[:3, :3] @ z
-        hits = self.world.cast(oc, np.tile(zc, (len(oc), 1)))
-        s = np.where((hits.geometry == 0) & np.isfinite(hits.t), hits.t - self._lookback, np.inf)
+        origins_base = self._face_tcp @ R.T + (p - self._lookback * z)
+        T_bl = self._T_tcp @ self._T_tcp_laser
+        nf = len(origins_base)
+        o = np.concatenate([origins_base, T_bl[:, :3, 3]])
+        d = np.concatenate([np.broadcast_to(z, (nf, 3)), T_bl[:, :3, 2]])
+        Rc, tc = self.T_cell_base[:3, :3], self.T_cell_base[:3, 3]
+        hits = self.world.cast(o @ Rc.T + tc, d @ Rc.T)
+        self._laser_hits = (hits.t[nf:], hits.geometry[nf:])
+        t_face = hits.t[:nf]
+        s = np.where(
+            (hits.geometry[:nf] == 0) & np.isfinite(t_face), t_face - self._lookback, np.inf
+        )
         i = int(np.argmin(s))
         rest = self.tool.probe_rest_offset
         c = rest - float(s[i]) if np.isfinite(s[i]) else -1.0
@@ -290,21 +300,23 @@ class QuasiStaticRobot:
         if c_prev > 0.0:
             axial += self.tool.probe_damping * (c - c_prev) / self._period
         n = self.T_base_cell[:3, :3] @ hits.normal_cell[i]
-        if np.dot(n, z) > 0.0:
+        if n @ z > 0.0:
             n = -n
-        cos_t = max(float(-np.dot(n, z)), 0.5)
+        cos_t = max(float(-(n @ z)), 0.5)
         fn = max(axial, 0.0) / cos_t
         point = origins_base[i] + (self._lookback + s[i]) * z
-        v = (self._J @ self._qd)[:3]
-        vt = v - np.dot(v, n) * n
+        v = self._J[:3] @ self._qd
+        vt = v - (v @ n) * n
         mu = (
             float(np.asarray(self.friction(point[None]))[0])
             if callable(self.friction)
             else float(self.friction)
         )
-        f_t = -mu * fn * vt / np.sqrt(np.dot(vt, vt) + 1e-6)
-        F = fn * n + f_t
-        tau = np.cross(point - p, F)
+        F = fn * n - (mu * fn / np.sqrt(vt @ vt + 1e-6)) * vt
+        r = point - p
+        tau = np.array(
+            [r[1] * F[2] - r[2] * F[1], r[2] * F[0] - r[0] * F[2], r[0] * F[1] - r[1] * F[0]]
+        )
         self._wrench = np.concatenate([R.T @ F, R.T @ tau])
         tilt = float(np.sqrt(max(1.0 - cos_t**2, 0.0)) / cos_t)
         film = (
@@ -313,6 +325,17 @@ class QuasiStaticRobot:
             + 0.5 * self._face_width * tilt
         )
         self._truth = ContactTruth(True, fn, point, n, c, max(film, 2e-5))
+
+    def laser_reading(self, rng: np.random.Generator) -> LaserReading:
+        """The lasers at the current pose (the HG-C1030 model of :mod:`sim.lasers`)."""
+        t, _g = self._laser_hits
+        tool = self.tool
+        ok = np.isfinite(t) & (np.abs(t - tool.laser_range) <= tool.laser_range_tolerance)
+        dist = np.where(ok, t + rng.normal(0.0, tool.laser_accuracy, len(t)), np.nan)
+        pts = np.full((len(t), 3), np.nan)
+        T = self._T_tcp_laser[ok]
+        pts[ok] = T[:, :3, 3] + T[:, :3, 2] * dist[ok, None]
+        return LaserReading(distances_m=dist, points_tcp=pts)
 
     def _make_state(self) -> RobotState:
         w = self._wrench + self._rng.normal(0.0, 1.0, 6) * self._sigma
@@ -323,6 +346,17 @@ class QuasiStaticRobot:
             T_base_tcp=self._T_tcp.copy(),
             wrench_tcp=w,
         )
+
+
+class CellLaserArray:
+    """The lasers of a :class:`QuasiStaticRobot`, read from its last ray cast (a LaserArray)."""
+
+    def __init__(self, robot: QuasiStaticRobot, rng: np.random.Generator) -> None:
+        self.robot = robot
+        self.rng = rng
+
+    def read(self) -> LaserReading:
+        return self.robot.laser_reading(self.rng)
 
 
 class FaultyRobot:
@@ -474,7 +508,8 @@ def build_cell(
     robot: Any
     if physics == "quasistatic":
         qs = QuasiStaticRobot(world, k, tool, q0=q_init, seed=seed, friction=friction, couplant=cm)
-        robot, flange, tcp = qs, qs.pose_fn("flange"), qs.pose_fn("tcp")
+        robot, tcp = qs, qs.pose_fn("tcp")
+        lasers: Any = CellLaserArray(qs, rng)
 
         def contact() -> ContactTruth:
             return qs.contact
@@ -484,7 +519,8 @@ def build_cell(
 
         pc = build_physics(sc, k, params=ContactParams(friction=friction))
         mj = SimRobot(pc, q0=q_init, seed=seed)
-        robot, flange, tcp = mj, mj.pose_fn("flange"), mj.pose_fn("tcp")
+        robot, tcp = mj, mj.pose_fn("tcp")
+        lasers = SimLaserArray(world, k, tool, mj.pose_fn("flange"), rng)
 
         def contact() -> ContactTruth:
             cs = pc.contact_state()
@@ -510,7 +546,6 @@ def build_cell(
         return structure, np.full(len(points_base), contact().film_m)
 
     probe = SimUltrasonicProbe(tcp, query, rng=np.random.default_rng(seed + 1), config=ut)
-    lasers: Any = SimLaserArray(world, k, tool, flange, rng)
     f = faults or Faults()
     if f.blocked_lasers:
         lasers = BlockedLasers(lasers, f.blocked_lasers)

@@ -16,6 +16,13 @@ from backend.core.transforms import so3_exp, so3_log
 F64 = NDArray[np.float64]
 
 
+def cross3(a: F64, b: F64) -> F64:
+    """Cross product of two 3-vectors (np.cross costs ~10 µs a call; this ~1 µs)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def laser_plane_normal_tcp(points_tcp: ArrayLike) -> F64 | None:
     """Outward surface normal (3,) in the tcp frame from three laser points.
 
@@ -31,7 +38,7 @@ def laser_plane_normal_tcp(points_tcp: ArrayLike) -> F64 | None:
     p = np.asarray(points_tcp, dtype=np.float64)
     if p.shape != (3, 3) or not np.all(np.isfinite(p)):
         return None
-    n = np.cross(p[1] - p[0], p[2] - p[0])
+    n = cross3(p[1] - p[0], p[2] - p[0])
     norm = float(np.linalg.norm(n))
     if norm < 1e-9:
         return None
@@ -71,6 +78,26 @@ def surface_rotation(R_base_tcp: ArrayLike, normal_tcp: ArrayLike) -> F64:
     return minimal_rotation(R_r[:, 2], z_target) @ R_r
 
 
+def normal_correction(R_base_tcp: ArrayLike, normal_tcp: ArrayLike) -> F64:
+    """``ω = log(R_s R_rᵀ)`` (3,) [rad] for ``R_s = surface_rotation(R_r, n)`` in closed form.
+
+    ``R_s R_rᵀ`` is the least rotation taking tool z onto the inward normal, so its log is
+    ``atan2(|z × z_d|, z·z_d) · (z × z_d)/|z × z_d|`` (no matrix exp/log per loop).
+    """
+    R_r = np.asarray(R_base_tcp, dtype=np.float64)
+    z = R_r[:, 2]
+    z_d = -(R_r @ np.asarray(normal_tcp, dtype=np.float64))
+    axis = cross3(z, z_d)
+    s = float(np.sqrt(axis @ axis))
+    if s < 1e-12:
+        return (
+            np.zeros(3)
+            if z @ z_d > 0.0
+            else orientation_error(surface_rotation(R_r, normal_tcp), R_r)
+        )
+    return np.asarray(axis * (np.arctan2(s, float(z @ z_d)) / s), dtype=np.float64)
+
+
 def orientation_error(R_s: ArrayLike, R_r: ArrayLike) -> F64:
     """``ω = log(R_s R_rᵀ)`` (3,) in base axes [rad] (Eq. 4.2a)."""
     return so3_log(np.asarray(R_s, dtype=np.float64) @ np.asarray(R_r, dtype=np.float64).T)
@@ -94,7 +121,7 @@ def damped_angular_velocity(
         max_rate_rad_s: Limit on the magnitude [rad/s].
     """
     w = gain * np.asarray(omega, dtype=np.float64) / max(loop_mean_s + loop_std_s, 1e-6)
-    mag = float(np.linalg.norm(w))
+    mag = float(np.sqrt(w @ w))
     if mag > max_rate_rad_s:
         w *= max_rate_rad_s / mag
     return np.asarray(w, dtype=np.float64)

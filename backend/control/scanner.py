@@ -23,15 +23,14 @@ from numpy.typing import NDArray
 
 from backend.core.transforms import so3_log
 from backend.hardware import LaserArray, LaserReading, Robot, RobotState, UltrasonicProbe
-from backend.robot import ik_tcp, load_tool_calibration, nearest_solution
+from backend.robot import UR10E, ik_tcp, load_tool_calibration, nearest_solution
 
 from .errors import ControlError, ProtectiveStopError
 from .force import ForceGains, PIState, compliant_velocity, normal_force_n, pi_force_step
 from .orientation import (
     damped_angular_velocity,
     laser_plane_normal_tcp,
-    orientation_error,
-    surface_rotation,
+    normal_correction,
 )
 from .plan import ScanPlan
 from .recorder import Recorder
@@ -261,8 +260,7 @@ class ContactScanner:
         n_tcp = laser_plane_normal_tcp(self._laser.points_tcp)
         if n_tcp is None:
             return np.zeros(3)
-        R_r = s.T_base_tcp[:3, :3]
-        w = orientation_error(surface_rotation(R_r, n_tcp), R_r)
+        w = normal_correction(s.T_base_tcp[:3, :3], n_tcp)
         return damped_angular_velocity(
             w,
             self.timer.mean_s,
@@ -306,12 +304,32 @@ class ContactScanner:
         return T
 
     def _joint_move(self, q: F64) -> None:
-        tol = self.cfg.approach_tolerance_rad
-        t_end = self.robot.state().t_s + self.cfg.max_stage_s
-        self.robot.command_joint_positions(q)
+        """Joint-space line to ``q``, streamed as a trapezoidal-velocity set-point.
+
+        Uses half the joint speed and acceleration limits, so the servo tracks the
+        set-point closely and stops at the goal without overshoot.
+        """
+        q0 = self.robot.state().q.copy()
+        dq = np.asarray(q, dtype=np.float64) - q0
+        v = 0.5 * UR10E.v_max
+        a = 0.5 * UR10E.a_max
+        # Per joint: time of a trapezoid (or triangle) profile; all joints share the slowest.
+        d = np.abs(dq)
+        t_tri = 2.0 * np.sqrt(d / a)
+        t_trap = d / v + v / a
+        T = float(np.max(np.where(d < v * v / a, t_tri, t_trap), initial=0.0))
+        period = self.robot.control_period_s
+        n = max(1, int(np.ceil(T / period)))
+        tau = np.arange(1, n + 1) / n
+        # Smoothstep profile in [0, 1] with zero end velocities (C¹), scaled to the slowest joint.
+        prof = tau * tau * (3.0 - 2.0 * tau)
+        for u in prof:
+            self.robot.command_joint_positions(q0 + u * dq)
+            self._step(None, compute_s=0.0)
+        t_end = self.robot.state().t_s + 2.0
         while True:
             s = self._step(None, compute_s=0.0)
-            if np.max(np.abs(s.q - q)) < tol and np.max(np.abs(s.qd)) < 1e-3:
+            if np.max(np.abs(s.q - q)) < self.cfg.approach_tolerance_rad:
                 return
             if s.t_s > t_end:
                 raise ProtectiveStopError("timeout", "approach did not reach its configuration")
