@@ -39,7 +39,11 @@ class SimForceTorqueSensor:
         self.rng = np.random.default_rng(seed)
         self.sigma = np.array([sigma_force_n] * 3 + [sigma_torque_nm] * 3)
 
-    def read_wrench(self) -> NDArray[np.float64]:
-        """Wrench (6,) (Fx, Fy, Fz, Tx, Ty, Tz) in the tcp frame [N, N·m]."""
-        w = self.cell.contact_wrench_tcp()
+    def read_wrench(self, T_base_tcp: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Wrench (6,) (Fx, Fy, Fz, Tx, Ty, Tz) in the tcp frame [N, N·m].
+
+        Args:
+            T_base_tcp: Current tcp pose (4, 4) if the caller has it already.
+        """
+        w = self.cell.contact_wrench_tcp(T_base_tcp)
         return np.asarray(w + self.rng.normal(0.0, 1.0, 6) * self.sigma, dtype=np.float64)

@@ -230,10 +230,11 @@ class SimRobot:
         return qd, LimitFlags(vel, acc, False)
 
     def _make_state(self) -> RobotState:
+        T = self.cell.T_base_tcp()
         return RobotState(
             t_s=self._cycle * self._period,
             q=self._q.copy(),
             qd=self._qd.copy(),
-            T_base_tcp=self.cell.T_base_tcp(),
-            wrench_tcp=self.ft.read_wrench(),
+            T_base_tcp=T,
+            wrench_tcp=self.ft.read_wrench(T),
         )

@@ -72,6 +72,12 @@ def _mesh_to_spec(spec: mujoco.MjSpec, name: str, mesh: trimesh.Trimesh) -> None
     )
 
 
+def _as_slice(adr: NDArray[np.int64]) -> slice | NDArray[np.int64]:
+    if np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr))):
+        return slice(int(adr[0]), int(adr[0]) + len(adr))
+    return adr
+
+
 def _find(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
     i = int(mujoco.mj_name2id(model, obj, name))
     if i < 0:
@@ -116,6 +122,9 @@ class PhysicsCell:
         self.arm_joint_ids = np.array([_find(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES])
         self.arm_qpos_adr = m.jnt_qposadr[self.arm_joint_ids].copy()
         self.arm_dof_adr = m.jnt_dofadr[self.arm_joint_ids].copy()
+        # Contiguous addresses (the usual case) index as slices: much cheaper per step.
+        self._qpos_ix: slice | NDArray[np.int64] = _as_slice(self.arm_qpos_adr)
+        self._dof_ix: slice | NDArray[np.int64] = _as_slice(self.arm_dof_adr)
         slides = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE.value]
         if len(slides) != 1:
             raise PhysicsError(
@@ -165,8 +174,8 @@ class PhysicsCell:
 
     def set_arm(self, q: F64, qd: F64) -> None:
         """Overwrite the arm's joint positions (6,) [rad] and velocities (6,) [rad/s]."""
-        self.data.qpos[self.arm_qpos_adr] = q
-        self.data.qvel[self.arm_dof_adr] = qd
+        self.data.qpos[self._qpos_ix] = q
+        self.data.qvel[self._dof_ix] = qd
 
     def advance(self, q0: F64, qd: F64, duration_s: float) -> None:
         """Step the physics for ``duration_s`` with the arm moving from ``q0`` at ``qd``.
@@ -201,7 +210,7 @@ class PhysicsCell:
     @property
     def q(self) -> F64:
         """Arm joint positions (6,) [rad]."""
-        return self.data.qpos[self.arm_qpos_adr].copy()
+        return self.data.qpos[self._qpos_ix].copy()
 
     def site_pose(self, site_id: int) -> F64:
         """Pose (4, 4) of a site in the base frame."""
@@ -237,9 +246,13 @@ class PhysicsCell:
         """Ground-truth contact of the probe with the part after the last step."""
         return self.contacts.state(self.T_base_tcp(), self.probe_compression_m)
 
-    def contact_wrench_tcp(self) -> F64:
-        """Wrench (6,) the environment exerts on the probe, about the tcp, in the tcp frame."""
-        return self.contacts.wrench_tcp(self.T_base_tcp())
+    def contact_wrench_tcp(self, T_base_tcp: F64 | None = None) -> F64:
+        """Wrench (6,) the environment exerts on the probe, about the tcp, in the tcp frame.
+
+        Args:
+            T_base_tcp: The current tcp pose if the caller has it (saves recomputing it).
+        """
+        return self.contacts.wrench_tcp(self.T_base_tcp() if T_base_tcp is None else T_base_tcp)
 
     @property
     def _probe_sign(self) -> float:
