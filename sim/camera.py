@@ -26,10 +26,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.core.transforms import look_at
+from backend.core.transforms import look_at, make_T
 from backend.hardware import CameraIntrinsics, RGBDFrame
 
-from .world import World
+from .world import World, affine
 
 F64 = NDArray[np.float64]
 
@@ -131,23 +131,32 @@ def render_rgbd(
     H, W = spec.height, spec.width
     d_cam = _pixel_rays(W, H, spec.fx)
     R, o = T_cell_camera[:3, :3], T_cell_camera[:3, 3]
-    d_cell = d_cam @ R.T
-    hits = world.cast(np.broadcast_to(o, d_cell.shape), d_cell, include_part=include_part)
+    # float32 where a megapixel of temporaries would otherwise dominate the frame time.
+    d_cell = affine(make_T(R, np.zeros(3)), d_cam).astype(np.float32)
+    hits = world.cast(
+        np.broadcast_to(o.astype(np.float32), d_cell.shape), d_cell, include_part=include_part
+    )
     hit = hits.geometry >= 0
     t = np.where(hit, hits.t, 0.0)
-    p_cell = o + d_cell * t[:, None]
-    cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal_cell, d_cell))
+    facing = np.einsum("ij,ij->i", hits.normal_cell, d_cell)
+    cos_inc = np.abs(facing)
     z_true = t * d_cam[:, 2]
 
-    # Colour.
-    albedo = np.full((len(t), 3), 0.08)
+    # Colour: albedo × (ambient + headlight Lambert + overhead light) + noise.
+    albedo = np.full((len(t), 3), 0.08, dtype=np.float32)
     spec_mask = np.zeros(len(t), dtype=bool)
-    albedo[hit], spec_mask[hit] = world.surface_properties(p_cell[hit], hits.geometry[hit])
-    n_cell = hits.normal_cell * np.sign(-np.einsum("ij,ij->i", hits.normal_cell, d_cell))[:, None]
-    overhead = np.clip(n_cell @ _OVERHEAD_LIGHT, 0.0, None)
-    shade = np.where(hit, 0.3 + 0.5 * cos_inc + 0.25 * overhead, 1.0)
-    rgb_f = albedo * shade[:, None] + rng.normal(0.0, spec.rgb_noise, albedo.shape)
-    rgb = np.clip(np.rint(rgb_f * 255.0), 0, 255).astype(np.uint8).reshape(H, W, 3)
+    idx = np.flatnonzero(hit)
+    p_hit = o + d_cell[idx] * t[idx, None]
+    albedo[idx], spec_mask[idx] = world.surface_properties(p_hit, hits.geometry[idx])
+    nc, L = hits.normal_cell, _OVERHEAD_LIGHT
+    overhead = np.clip(
+        -np.sign(facing) * (nc[:, 0] * L[0] + nc[:, 1] * L[1] + nc[:, 2] * L[2]), 0, None
+    )
+    shade = np.where(hit, 0.3 + 0.5 * cos_inc + 0.25 * overhead, 1.0).astype(np.float32)
+    rgb_f = albedo * shade[:, None]
+    rgb_f += np.float32(spec.rgb_noise) * rng.standard_normal(albedo.shape, dtype=np.float32)
+    rgb_f *= np.float32(255.0)
+    rgb = np.clip(np.rint(rgb_f), 0, 255).astype(np.uint8).reshape(H, W, 3)
 
     # Depth noise.
     gain = np.where(spec_mask, spec.specular_noise_gain, 1.0)

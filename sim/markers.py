@@ -104,7 +104,7 @@ def marker_albedo(
     idx = np.flatnonzero(np.abs(points_part[:, 0] - c[0]) <= reach)
     for axis in (1, 2):
         idx = idx[np.abs(points_part[idx, axis] - c[axis]) <= reach]
-    p = transform_points(invert_T(marker.T_part_marker), points_part[idx])
+    p = transform_points(invert_T(marker.T_part_marker), points_part[idx])  # a few k points
     col = np.floor((p[:, 0] + half) / marker.module_size_m).astype(np.int64)
     row = np.floor((half - p[:, 1]) / marker.module_size_m).astype(np.int64)
     inside = (col >= 0) & (col < n) & (row >= 0) & (row < n) & (np.abs(p[:, 2]) < max_offset_m)

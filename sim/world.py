@@ -168,7 +168,13 @@ class World:
     def _empty_raycaster(self) -> o3d.t.geometry.RaycastingScene:
         return self._make_raycaster(include_part=False)
 
-    def cast(self, origins_cell: F64, dirs_cell: F64, *, include_part: bool = True) -> RayHits:
+    def cast(
+        self,
+        origins_cell: NDArray[np.floating],
+        dirs_cell: NDArray[np.floating],
+        *,
+        include_part: bool = True,
+    ) -> RayHits:
         """Cast N rays (unit directions) in the cell frame.
 
         Args:
@@ -211,7 +217,7 @@ class World:
 
     def to_part(self, points_cell: F64) -> F64:
         """Points (N, 3) from the cell frame to the part frame."""
-        return transform_points(invert_T(self.T_cell_part), points_cell)
+        return affine(invert_T(self.T_cell_part), points_cell)
 
     def T_base_cell(self, station: int) -> F64:
         """The cell frame (4, 4) seen from station ``station``'s base."""
@@ -234,6 +240,19 @@ class World:
             return np.zeros((0, 3))
         n = np.stack([m.T_part_marker[:3, 2] for m in self.part.markers])
         return rotate_vectors(self.T_cell_part, n)
+
+
+def affine(T: F64, points: F64) -> F64:
+    """``T`` (4, 4) applied to points (N, 3) column by column.
+
+    Same result as ``transform_points``; avoids a BLAS call whose threads thrash when a
+    megapixel of points meets a busy machine.
+    """
+    p = np.asarray(points)
+    out = np.empty((len(p), 3))
+    for i in range(3):
+        out[:, i] = T[i, 0] * p[:, 0] + T[i, 1] * p[:, 1] + T[i, 2] * p[:, 2] + T[i, 3]
+    return out
 
 
 def build_world(scene: Scene) -> World:

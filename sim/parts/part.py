@@ -415,7 +415,10 @@ def value_noise(points: F64, cell_m: float, seed: int = 7) -> F64:
     k *= (2 * np.pi / cell_m) * g.uniform(0.5, 2.0, size=(6, 1))
     phase = g.uniform(0, 2 * np.pi, size=6)
     # float32 keeps a megapixel frame cheap; phases stay exact to ~1e-7 m·k over a few metres.
-    arg = np.asarray(points, dtype=np.float32) @ k.T.astype(np.float32)
-    arg += phase.astype(np.float32)
-    waves = np.sin(arg, out=arg)
-    return np.clip(waves.sum(axis=1, dtype=np.float64) / np.sqrt(3.0), -1.0, 1.0)
+    p = np.asarray(points, dtype=np.float32)
+    k32, ph32 = k.astype(np.float32), phase.astype(np.float32)
+    total = np.zeros(len(p), dtype=np.float32)
+    for i in range(len(k)):  # elementwise, not BLAS (see sim.world.affine)
+        arg = k32[i, 0] * p[:, 0] + k32[i, 1] * p[:, 1] + k32[i, 2] * p[:, 2] + ph32[i]
+        total += np.sin(arg, out=arg)
+    return np.clip(total.astype(np.float64) / np.sqrt(3.0), -1.0, 1.0)
