@@ -17,8 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from backend.core.transforms import transform_points
-
 from .capture import Capture
 from .errors import PerceptionError
 
@@ -122,11 +120,16 @@ def backproject(
     z = Z[v, u]
     x = (u - Km[0, 2] - Km[0, 1] * (v - Km[1, 2]) / Km[1, 1]) / Km[0, 0] * z
     y = (v - Km[1, 2]) / Km[1, 1] * z
-    p_camera = np.stack([x, y, z], axis=1)
+    # Written out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall,
+    # thin product is slower than three fused multiply-adds on a busy machine.
+    R, t = T[:3, :3], T[:3, 3]
+    points = np.empty((v.size, 3))
+    for k in range(3):
+        points[:, k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z + t[k]
     index = np.full(Z.shape, -1, dtype=np.int32)
     index[v, u] = np.arange(v.size, dtype=np.int32)
     return PixelCloud(
-        points=transform_points(T, p_camera),
+        points=points,
         pixels=np.stack([u, v], axis=1).astype(np.int32),
         depth=z,
         index=index,

@@ -102,12 +102,16 @@ def load_roi(path: str | Path) -> Roi:
 
 def polygon_mask(polygon: F64, width: int, height: int) -> NDArray[np.bool_]:
     """(H, W) pixels whose centres lie inside ``polygon`` (K, 2) ``(u, v)``."""
-    from skimage.draw import polygon as draw_polygon
+    import cv2
 
-    m = np.zeros((height, width), dtype=bool)
-    rr, cc = draw_polygon(polygon[:, 1], polygon[:, 0], shape=(height, width))
-    m[rr, cc] = True
-    return m
+    # Sub-pixel vertices (8 fractional bits); OpenCV fills the pixels whose centres the
+    # polygon covers, the same convention as the back-projection.
+    shift = 8
+    pts = np.round(np.asarray(polygon, dtype=np.float64) * (1 << shift)).astype(np.int32)
+    pts = np.clip(pts, -(1 << 30) // (1 << shift), (1 << 30) // (1 << shift))
+    m = np.zeros((height, width), dtype=np.uint8)
+    cv2.fillPoly(m, [pts.reshape(-1, 1, 2)], color=1, lineType=cv2.LINE_8, shift=shift)
+    return m.astype(bool)
 
 
 def roi_mask(roi: Roi, width: int, height: int) -> NDArray[np.bool_]:

@@ -35,7 +35,6 @@ from .geometry import (
     SphereModel,
     build_sphere_model,
     frame_poses,
-    point_primitive_distance,
     transform_local,
 )
 
@@ -79,6 +78,19 @@ class DistanceField:
         edt = self.dist[ijk[..., 0], ijk[..., 1], ijk[..., 2]]
         lb = edt - np.linalg.norm(x - c, axis=-1) - SQRT3_2 * h
         return np.where(inside, np.maximum(lb, box), box)
+
+    def upper_bound(self, x: F64) -> F64:
+        """(...,) an upper bound of the distance [m] from points (..., 3) to the point set
+        (inf outside the grid)."""
+        h = self.voxel_m
+        ijk = np.floor((x - self.origin) / h).astype(np.int64)
+        shape = np.array(self.dist.shape)
+        inside = np.all((ijk >= 0) & (ijk < shape), axis=-1)
+        ijk = np.clip(ijk, 0, shape - 1)
+        c = self.origin + (ijk + 0.5) * h
+        edt = self.dist[ijk[..., 0], ijk[..., 1], ijk[..., 2]]
+        ub = edt + np.linalg.norm(x - c, axis=-1) + SQRT3_2 * h
+        return np.where(inside, ub, np.inf)
 
 
 def build_distance_field(
@@ -170,18 +182,17 @@ class CollisionChecker:
         self._fcl: Any = None
         m = self.model
         self._arm_prims = np.array([not p.is_tool for p in m.primitives])
-        sa_l, sb_l, off_l = [], [], [0]
-        for a, b in m.self_pairs:
-            ia, ib = np.nonzero(m.prim == a)[0], np.nonzero(m.prim == b)[0]
-            A, B = np.meshgrid(ia, ib, indexing="ij")
-            sa_l.append(A.ravel())
-            sb_l.append(B.ravel())
-            off_l.append(off_l[-1] + A.size)
-        self._sphere_pairs = (
-            np.concatenate(sa_l).astype(np.int64),
-            np.concatenate(sb_l).astype(np.int64),
-            np.array(off_l, dtype=np.int64),
-        )
+        prims_ = m.primitives
+        self._prim_spheres = [np.nonzero(m.prim == k)[0] for k in range(len(prims_))]
+        self._tool_prims = np.array([p.is_tool for p in prims_])
+        self._prim_geom = {
+            "frame": np.array([p.frame for p in prims_]),
+            "T": np.stack([p.T_frame_prim for p in prims_]),
+            "capsule": np.array([p.kind == "capsule" for p in prims_]),
+            "half_length": np.array([p.half_length for p in prims_]),
+            "radius": np.array([p.radius for p in prims_]),
+            "half_extents": np.stack([p.half_extents for p in prims_]),
+        }
         self.stats = {"configs": 0, "stage2": 0, "stage3_spheres": 0, "self_exact": 0}
 
     @property
@@ -200,11 +211,6 @@ class CollisionChecker:
         thr = m.bound_radius[prims] + self.margin_m
         doubt = self.field.lower_bound(bc) <= thr
         use_patch = patch is not None and self.patch_radius_m > 0
-        if use_patch:
-            assert patch is not None
-            tool_p = np.array([m.primitives[k].is_tool for k in prims])
-            near = np.linalg.norm(bc - patch[:, None, :], axis=-1) <= thr + self.patch_radius_m
-            patch_pairs = near & tool_p[None, :]
         collides = np.zeros(n, dtype=bool)
         body = np.full(n, -1, dtype=np.int64)
         if not doubt.any():
@@ -219,45 +225,97 @@ class CollisionChecker:
         c = cs[ci, si]
         r = m.radius[sph[si]]
         lb = self.field.lower_bound(c)
+        # Spheres the field clears are free even counting the patch; those it cannot
+        # clear go to the exact stage, which leaves the patch out.
         flag = lb <= r + self.margin_m
+        owner_all = m.prim[sph[si]]
+        # A cloud point inside the ball the primitive contains about the centre is a
+        # certain collision (not for tool bodies when a contact patch is left out).
+        sure = flag & (self.field.upper_bound(c) <= m.inner_radius[sph[si]] + self.margin_m)
         if use_patch:
-            # Tool spheres near the contact patch go to the exact stage regardless:
-            # the field cannot leave the patch out.
-            flag |= patch_pairs[ci, owner_col[si]]
-        ci, si, c, r = ci[flag], si[flag], c[flag], r[flag]
+            sure &= ~self._tool_prims[owner_all]
+        collides[ci[sure]] = True
+        body[ci[sure]] = owner_all[sure]
+        flag &= ~collides[ci]
+        ci, si, c, r, lb = ci[flag], si[flag], c[flag], r[flag], lb[flag]
         if ci.size == 0:
             return collides, body
-        # stage 3: exact distances from nearby cloud points to the primitive itself
+        # stage 3: exact distances from nearby cloud points to the primitive itself, the
+        # most doubtful sphere of every configuration first so that most collisions
+        # are settled before the rest of their spheres are looked at.
+        order = np.lexsort((lb, ci))
+        ci, si, c, r = ci[order], si[order], c[order], r[order]
+        first = np.r_[0, np.nonzero(np.diff(ci))[0] + 1]
+        rank = np.arange(ci.size) - np.repeat(first, np.diff(np.r_[first, ci.size]))
+        for k in range(int(rank.max()) + 1):
+            sel = (rank == k) & ~collides[ci]
+            if not sel.any():
+                continue
+            self._exact(T, ci[sel], sph[si[sel]], c[sel], r[sel], patch, collides, body)
+        return collides, body
+
+    def _exact(
+        self,
+        T: F64,
+        ci: NDArray[np.int64],
+        spheres: NDArray[np.int64],
+        c: F64,
+        r: F64,
+        patch: F64 | None,
+        collides: NDArray[np.bool_],
+        body: NDArray[np.int64],
+    ) -> None:
+        m = self.model
         self.stats["stage3_spheres"] += int(ci.size)
         reach = r + self.margin_m + self.exact_slack
-        nbrs = self._tree.query_ball_point(c, reach, workers=-1)
-        owner = m.prim[sph[si]]
-        for q in np.argsort(ci, kind="stable"):
-            i = int(ci[q])
-            if collides[i]:
-                continue
-            idx = nbrs[q]
-            if not idx:
-                continue
-            pts = self.exact_points[idx]
-            p = m.primitives[int(owner[q])]
-            if use_patch and p.is_tool:
-                assert patch is not None
-                pts = pts[np.linalg.norm(pts - patch[i], axis=1) > self.patch_radius_m]
-                if pts.shape[0] == 0:
-                    continue
-            d = point_primitive_distance(p, T[i, p.frame], pts)
-            if np.min(d) <= self.margin_m + self.exact_slack:
-                collides[i] = True
-                body[i] = int(owner[q])
-        return collides, body
+        nbrs = self._tree.query_ball_point(c, reach)
+        lens = np.fromiter((len(x) for x in nbrs), dtype=np.int64, count=len(nbrs))
+        if lens.sum() == 0:
+            return
+        flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in nbrs if x])
+        pair = np.repeat(np.arange(ci.size), lens)
+        owner = m.prim[spheres]
+        d = self._prim_distance(T, ci, owner, pair, self.exact_points[flat])
+        if patch is not None and self.patch_radius_m > 0:
+            tool = self._tool_prims[owner[pair]]
+            in_patch = (
+                np.linalg.norm(self.exact_points[flat] - patch[ci[pair]], axis=1)
+                <= self.patch_radius_m
+            )
+            d[tool & in_patch] = np.inf
+        hit = d <= self.margin_m + self.exact_slack
+        hp = pair[hit]
+        collides[ci[hp]] = True
+        body[ci[hp]] = owner[hp]
+
+    def _prim_distance(
+        self,
+        T: F64,
+        ci: NDArray[np.int64],
+        owner: NDArray[np.int64],
+        pair: NDArray[np.int64],
+        pts: F64,
+    ) -> F64:
+        """Exact distances (F,) from points to the primitive of their (config, sphere) pair."""
+        g = self._prim_geom
+        Tp = T[ci, g["frame"][owner]] @ g["T"][owner]  # (pairs, 4, 4)
+        R, t = Tp[pair, :3, :3], Tp[pair, :3, 3]
+        local = np.einsum("fji,fj->fi", R, pts - t)
+        o = owner[pair]
+        cap = g["capsule"][o]
+        z = np.clip(local[:, 2], -g["half_length"][o], g["half_length"][o])
+        axial = local.copy()
+        axial[:, 2] -= z
+        d_cap = np.linalg.norm(axial, axis=1) - g["radius"][o]
+        d_box = np.linalg.norm(np.maximum(np.abs(local) - g["half_extents"][o], 0.0), axis=1)
+        return np.asarray(np.where(cap, d_cap, d_box))
 
     # -- self -------------------------------------------------------------------------
     def _self(self, T: F64) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         m = self.model
         n = T.shape[0]
         pairs = m.self_pairs
-        pf = np.array([p.frame for p in m.primitives])
+        pf = self._prim_geom["frame"]
         bc = transform_local(T, pf, m.bound_center)  # (n, P, 3)
         d = np.linalg.norm(bc[:, pairs[:, 0]] - bc[:, pairs[:, 1]], axis=-1)
         near = d <= m.bound_radius[pairs[:, 0]] + m.bound_radius[pairs[:, 1]] + self.self_margin_m
@@ -266,35 +324,48 @@ class CollisionChecker:
         ci, pi = np.nonzero(near)
         if ci.size == 0:
             return collides, body
-        # sphere-level test of the near pairs, vectorised over (config, sphere pair)
-        cs = transform_local(T, m.frame, m.center_local)  # (n, S, 3)
-        sa, sb, off = self._sphere_pairs
-        cnt_all = off[pi + 1] - off[pi]
-        pair_hit = np.zeros(ci.size, dtype=bool)
-        ends = np.cumsum(cnt_all)
-        block = 1 << 20
-        q0 = 0
-        while q0 < ci.size:
-            q1 = max(int(np.searchsorted(ends, ends[q0] - cnt_all[q0] + block, "right")), q0 + 1)
-            cnt = cnt_all[q0:q1]
-            k = np.repeat(off[pi[q0:q1]] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
-            rep_c = np.repeat(ci[q0:q1], cnt)
-            ua, ub = sa[k], sb[k]
-            dd = np.linalg.norm(cs[rep_c, ua] - cs[rep_c, ub], axis=1)
-            hit = dd <= m.radius[ua] + m.radius[ub] + self.self_margin_m
-            np.logical_or.at(pair_hit, q0 + np.repeat(np.arange(q1 - q0), cnt)[hit], True)
-            q0 = q1
-        doubt_cfg = [
-            (int(ci[q]), int(pairs[pi[q], 0]), int(pairs[pi[q], 1]))
-            for q in np.nonzero(pair_hit)[0]
-        ]
-        for i, a, b in doubt_cfg:
-            if collides[i]:
-                continue
-            self.stats["self_exact"] += 1
-            if self._fcl_distance(T[i], a, b) <= self.self_margin_m:
-                collides[i] = True
-                body[i] = a
+        g = self._prim_geom
+        A, B = pairs[pi, 0], pairs[pi, 1]
+        # Capsule segments in the base frame for every (config, primitive) in play.
+        Ta = T[ci, pf[A]] @ g["T"][A]
+        Tb = T[ci, pf[B]] @ g["T"][B]
+        ha, hb = g["half_length"][A], g["half_length"][B]
+        a0 = Ta[:, :3, 3] - Ta[:, :3, 2] * ha[:, None]
+        a1 = Ta[:, :3, 3] + Ta[:, :3, 2] * ha[:, None]
+        both_caps = g["capsule"][A] & g["capsule"][B]
+        # capsule–capsule: exact segment distance
+        cc = np.nonzero(both_caps)[0]
+        if cc.size:
+            b0 = Tb[cc, :3, 3] - Tb[cc, :3, 2] * hb[cc, None]
+            b1 = Tb[cc, :3, 3] + Tb[cc, :3, 2] * hb[cc, None]
+            dd = segment_distance(a0[cc], a1[cc], b0, b1) - g["radius"][A[cc]] - g["radius"][B[cc]]
+            hit = cc[dd <= self.self_margin_m]
+            collides[ci[hit]] = True
+            body[ci[hit]] = A[hit]
+        # capsule–box: the box's cover spheres against the capsule's segment, FCL to confirm
+        cb = np.nonzero(~both_caps & g["capsule"][A])[0]
+        if cb.size:
+            sph_of = self._prim_spheres
+            cnt = np.array([sph_of[k].size for k in B[cb]])
+            rep = np.repeat(cb, cnt)
+            sidx = np.concatenate([sph_of[k] for k in B[cb]])
+            Tf = T[ci[rep], pf[B[rep]]]  # cover spheres are stored in their frame
+            centre = np.einsum("fij,fj->fi", Tf[:, :3, :3], m.center_local[sidx]) + Tf[:, :3, 3]
+            dd = (
+                point_segment_distance(centre, a0[rep], a1[rep])
+                - g["radius"][A[rep]]
+                - m.radius[sidx]
+            )
+            doubt = np.zeros(ci.size, dtype=bool)
+            doubt[rep[dd <= self.self_margin_m]] = True
+            for q in np.nonzero(doubt)[0]:
+                i = int(ci[q])
+                if collides[i]:
+                    continue
+                self.stats["self_exact"] += 1
+                if self._fcl_distance(T[i], int(A[q]), int(B[q])) <= self.self_margin_m:
+                    collides[i] = True
+                    body[i] = int(A[q])
         return collides, body
 
     def _fcl_distance(self, T: F64, a: int, b: int) -> float:
@@ -451,3 +522,37 @@ def fcl_mesh(vertices: ArrayLike, triangles: ArrayLike) -> Any:
     m.addSubModel(V, F)
     m.endModel()
     return fcl.CollisionObject(m, fcl.Transform())
+
+
+def point_segment_distance(p: F64, a: F64, b: F64) -> F64:
+    """Distances (N,) from points p (N, 3) to segments a–b (N, 3)."""
+    ab = b - a
+    t = np.clip(
+        np.einsum("ni,ni->n", p - a, ab) / np.maximum(np.einsum("ni,ni->n", ab, ab), 1e-18), 0, 1
+    )
+    return np.asarray(np.linalg.norm(p - (a + t[:, None] * ab), axis=1))
+
+
+def segment_distance(p0: F64, p1: F64, q0: F64, q1: F64) -> F64:
+    """Smallest distances (N,) between segments p0–p1 and q0–q1 (each (N, 3)).
+
+    Closest points of the two lines clamped to the segments (Ericson, Real-Time
+    Collision Detection, 5.1.9), vectorised.
+    """
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.einsum("ni,ni->n", d1, d1)
+    e = np.einsum("ni,ni->n", d2, d2)
+    f = np.einsum("ni,ni->n", d2, r)
+    c = np.einsum("ni,ni->n", d1, r)
+    b = np.einsum("ni,ni->n", d1, d2)
+    eps = 1e-18
+    denom = a * e - b * b
+    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0, 1), 0.0)
+    t = np.where(e > eps, (b * s + f) / np.maximum(e, eps), 0.0)
+    # t outside [0, 1]: clamp it and recompute s
+    t_c = np.clip(t, 0, 1)
+    s = np.where(
+        t != t_c, np.where(a > eps, np.clip((t_c * b - c) / np.maximum(a, eps), 0, 1), 0.0), s
+    )
+    t = t_c
+    return np.asarray(np.linalg.norm((p0 + s[:, None] * d1) - (q0 + t[:, None] * d2), axis=1))

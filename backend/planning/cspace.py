@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from backend.core.transforms import invert_T
-from backend.robot import UR10E, RobotDescription, expand_wraps, ik_flange, nearest_solution
+from backend.robot import UR10E, RobotDescription, ik_flange, nearest_solution
 
 from .collision import CollisionChecker
 from .errors import NoPlanError, PlanInputError
@@ -125,6 +125,34 @@ def collision_free_sets(
     return q, free, rejected
 
 
+def _nearest(cands: F64, ref: F64, robot: RobotDescription) -> F64:
+    """NextBestConfig: for each reference (K, 6) the nearest of the candidates (8, 6).
+
+    Each joint takes the ±2π wrap of the candidate closest to the reference (the
+    squared distance is separable), inside the joint limits; a slight pull toward zero
+    breaks the tie of a π turn (wrist_3 at a snake turn) so the wrist does not wind up
+    against its limit turn after turn. NaN candidates never win.
+    """
+    two_pi = 2.0 * np.pi
+    diff = cands[None] - ref[:, None]  # (K, 8, 6)
+    w = diff - two_pi * np.round(diff / two_pi)
+    best = np.full(w.shape, np.inf)
+    out = np.full(w.shape, np.nan)
+    for off in (0.0, -two_pi, two_pi):
+        q = ref[:, None] + w + off
+        ok = (q >= robot.q_min - 1e-12) & (q <= robot.q_max + 1e-12)
+        score = np.where(ok, (w + off) ** 2 + 1e-2 * q**2, np.inf)
+        better = score < best
+        best = np.where(better, score, best)
+        out = np.where(better, q, out)
+    total = best.sum(axis=2)  # inf where a joint has no wrap in limits or NaN
+    total = np.where(np.isfinite(total), total, np.inf)
+    k = np.argmin(total, axis=1)
+    res = out[np.arange(ref.shape[0]), k]
+    res[~np.isfinite(total[np.arange(ref.shape[0]), k])] = np.nan
+    return np.asarray(res)
+
+
 def greedy_chains(
     q_sets: F64,
     free: NDArray[np.bool_],
@@ -161,7 +189,7 @@ def greedy_chains(
         idx = np.nonzero(alive)[0]
         if idx.size == 0:
             break
-        nxt = nearest_solution(np.broadcast_to(sets[p], (idx.size, 8, 6)), cur[idx], robot=robot)
+        nxt = _nearest(sets[p], cur[idx], robot)
         step = np.linalg.norm(nxt - cur[idx], axis=1)
         limit = np.inf if new_segment is not None and new_segment[p] else jump_threshold
         ok = np.isfinite(step) & (step <= limit)
@@ -206,7 +234,7 @@ def preplan(
     q_current: ArrayLike | None = None,
     jump_threshold: float = 0.5,
     segment: ArrayLike | None = None,
-    transition_resolution_rad: float = 0.01,
+    transition_resolution_rad: float = 0.03,
     robot: RobotDescription = UR10E,
 ) -> CSpacePlan:
     """Collision-free joint path over the waypoints by Alg. 3.
@@ -242,7 +270,19 @@ def preplan(
         raise NoPlanError(f"no waypoint has a collision-free configuration ({', '.join(reasons)})")
     qs, fs = q_sets[keep], free[keep]
     branches = np.nonzero(fs[0])[0]
-    starts, src = expand_wraps(qs[0, branches], robot=robot, return_index=True)
+    # Starts: each free branch of Ω_0 in its canonical wrap and in the wrap nearest the
+    # current configuration (where the robot would actually arrive).
+    canon = qs[0, branches]
+    if q_current is not None:
+        near = np.array(
+            [_nearest(b[None], np.asarray(q_current, float)[None], robot)[0] for b in canon]
+        )
+        starts = np.concatenate([canon, near[np.all(np.isfinite(near), axis=1)]])
+        src = np.r_[np.arange(branches.size), np.nonzero(np.all(np.isfinite(near), axis=1))[0]]
+    else:
+        starts, src = canon, np.arange(branches.size)
+    starts, uniq = np.unique(np.round(starts, 12), axis=0, return_index=True)
+    src = src[uniq]
     T_all = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
     seg = np.zeros(T_all.shape[0], np.int64) if segment is None else np.asarray(segment)
     new_seg = np.r_[False, seg[keep][1:] != seg[keep][:-1]]

@@ -65,6 +65,7 @@ class SphereModel:
         frame: (S,) frame index of each sphere.
         center_local: (S, 3) centre in its frame [m].
         radius: (S,) radius [m].
+        inner_radius: (S,) radius of the ball about the centre inside the primitive [m].
         prim: (S,) index of the primitive each sphere covers.
         bound_center: (P, 3) centre of each primitive's bounding sphere in its frame.
         bound_radius: (P,) radius of that bounding sphere [m].
@@ -75,6 +76,7 @@ class SphereModel:
     frame: I64
     center_local: F64
     radius: F64
+    inner_radius: F64
     prim: I64
     bound_center: F64
     bound_radius: F64
@@ -124,7 +126,7 @@ def primitives(tool: ToolCalibration, robot: RobotDescription = UR10E) -> list[P
     return out
 
 
-def _capsule_spheres(p: Primitive, spacing_factor: float) -> tuple[F64, F64]:
+def _capsule_spheres(p: Primitive, spacing_factor: float) -> tuple[F64, F64, F64]:
     r, h = p.radius, p.half_length
     n = max(int(np.ceil(2 * h / (spacing_factor * r))), 1) + 1 if h > 0 else 1
     z = np.linspace(-h, h, n)
@@ -132,17 +134,18 @@ def _capsule_spheres(p: Primitive, spacing_factor: float) -> tuple[F64, F64]:
     R = np.sqrt(r * r + (0.5 * s) ** 2)  # covers the capsule between neighbouring centres
     c = np.zeros((n, 3))
     c[:, 2] = z
-    return c, np.full(n, R)
+    return c, np.full(n, R), np.full(n, r)
 
 
-def _box_spheres(p: Primitive, cell_m: float) -> tuple[F64, F64]:
+def _box_spheres(p: Primitive, cell_m: float) -> tuple[F64, F64, F64]:
     he = p.half_extents
     n = np.maximum(np.ceil(2 * he / cell_m).astype(int), 1)
     cell = 2 * he / n
     axes = [np.linspace(-he[k] + cell[k] / 2, he[k] - cell[k] / 2, n[k]) for k in range(3)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     # The sphere circumscribing each cell: the union covers the box.
-    return g, np.full(g.shape[0], 0.5 * float(np.linalg.norm(cell)))
+    inner = np.min(he - np.abs(g), axis=1)  # largest ball about the centre inside the box
+    return g, np.full(g.shape[0], 0.5 * float(np.linalg.norm(cell))), inner
 
 
 def build_sphere_model(
@@ -165,10 +168,10 @@ def build_sphere_model(
             least this many links apart (neighbours overlap at the joints by design).
     """
     prims = primitives(tool, robot)
-    frames, centres, radii, owner = [], [], [], []
+    frames, centres, radii, inner, owner = [], [], [], [], []
     bc, br = [], []
     for k, p in enumerate(prims):
-        c, r = (
+        c, r, ri = (
             _capsule_spheres(p, capsule_spacing)
             if p.kind == "capsule"
             else _box_spheres(p, box_cell_m)
@@ -177,6 +180,7 @@ def build_sphere_model(
         frames.append(np.full(len(r), p.frame))
         centres.append(c_frame)
         radii.append(r)
+        inner.append(ri)
         owner.append(np.full(len(r), k))
         bc.append(p.T_frame_prim[:3, 3])
         br.append(float(np.max(np.linalg.norm(c_frame - p.T_frame_prim[:3, 3], axis=1) + r)))
@@ -191,6 +195,7 @@ def build_sphere_model(
         frame=np.concatenate(frames).astype(np.int64),
         center_local=np.concatenate(centres),
         radius=np.concatenate(radii),
+        inner_radius=np.concatenate(inner),
         prim=np.concatenate(owner).astype(np.int64),
         bound_center=np.array(bc),
         bound_radius=np.array(br),
