@@ -1,0 +1,106 @@
+"""C-scan / friction heat maps as PNG with axes in mm and a colour bar (OpenCV drawing)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+_MARGIN_L, _MARGIN_B, _MARGIN_T, _BAR_W = 70, 50, 34, 90
+
+
+def _nice_step(span: float, n: int = 6) -> float:
+    raw = span / max(n, 1)
+    mag = 10 ** np.floor(np.log10(max(raw, 1e-12)))
+    for m in (1, 2, 5, 10):
+        if raw <= m * mag:
+            return float(m * mag)
+    return float(10 * mag)
+
+
+def colorize(image: ArrayLike, vmin: float, vmax: float) -> NDArray[np.uint8]:
+    """Viridis BGR image (H, W, 3) of values; NaN cells are grey."""
+    v = np.asarray(image, dtype=np.float64)
+    span = vmax - vmin if vmax > vmin else 1.0
+    u8 = (np.clip((np.nan_to_num(v, nan=vmin) - vmin) / span, 0.0, 1.0) * 255).astype(np.uint8)
+    bgr = cv2.applyColorMap(u8, cv2.COLORMAP_VIRIDIS)
+    bgr[~np.isfinite(v)] = (90, 90, 90)
+    return np.asarray(bgr, dtype=np.uint8)
+
+
+def render_heatmap(
+    image: ArrayLike,
+    origin_m: ArrayLike,
+    cell_m: float,
+    *,
+    title: str,
+    unit: str,
+    scale: float = 1.0,
+    px_per_cell: int | None = None,
+) -> NDArray[np.uint8]:
+    """Render a map (H, W) (row i at y0 + i·cell) as a BGR image with mm axes and a colour bar.
+
+    Args:
+        image: Values (H, W); NaN = not measured (grey).
+        origin_m: (x0, y0) of cell (0, 0)'s lower corner [m].
+        cell_m: Cell edge [m].
+        title: Title text.
+        unit: Unit shown on the colour bar (after ``scale`` is applied).
+        scale: Factor applied to the values for display (e.g. 1e6 for µs).
+        px_per_cell: Pixels per cell; default fits about 700 px.
+    """
+    v = np.asarray(image, dtype=np.float64) * scale
+    h, w = v.shape
+    k = px_per_cell or max(1, min(8, int(700 / max(h, w, 1))))
+    fin = v[np.isfinite(v)]
+    vmin, vmax = (
+        (float(np.percentile(fin, 1)), float(np.percentile(fin, 99))) if fin.size else (0.0, 1.0)
+    )
+    if vmax <= vmin:
+        vmax = vmin + 1e-12 + abs(vmin) * 1e-6
+    # Row 0 is the lowest y: flip so y grows upward on screen.
+    body = cv2.resize(
+        colorize(v[::-1], vmin, vmax), (w * k, h * k), interpolation=cv2.INTER_NEAREST
+    )
+    H = h * k + _MARGIN_T + _MARGIN_B
+    W = w * k + _MARGIN_L + _BAR_W
+    canvas = np.full((H, W, 3), 255, dtype=np.uint8)
+    canvas[_MARGIN_T : _MARGIN_T + h * k, _MARGIN_L : _MARGIN_L + w * k] = body
+    font, black = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
+    cv2.putText(canvas, title, (_MARGIN_L, 22), font, 0.55, black, 1, cv2.LINE_AA)
+    x0, y0 = (np.asarray(origin_m, dtype=np.float64) * 1e3).tolist()
+    xs, ys = w * cell_m * 1e3, h * cell_m * 1e3
+    step = _nice_step(max(xs, ys))
+    bottom = _MARGIN_T + h * k
+    for tx in np.arange(np.ceil(x0 / step) * step, x0 + xs + 1e-9, step):
+        px = int(_MARGIN_L + (tx - x0) / (cell_m * 1e3) * k)
+        cv2.line(canvas, (px, bottom), (px, bottom + 5), black, 1)
+        cv2.putText(canvas, f"{tx:.0f}", (px - 12, bottom + 18), font, 0.38, black, 1, cv2.LINE_AA)
+    for ty in np.arange(np.ceil(y0 / step) * step, y0 + ys + 1e-9, step):
+        py = int(bottom - (ty - y0) / (cell_m * 1e3) * k)
+        cv2.line(canvas, (_MARGIN_L - 5, py), (_MARGIN_L, py), black, 1)
+        cv2.putText(canvas, f"{ty:.0f}", (5, py + 4), font, 0.38, black, 1, cv2.LINE_AA)
+    cv2.putText(
+        canvas, "x [mm]", (_MARGIN_L + w * k // 2 - 20, H - 8), font, 0.45, black, 1, cv2.LINE_AA
+    )
+    cv2.putText(canvas, "y [mm]", (5, _MARGIN_T - 6), font, 0.4, black, 1, cv2.LINE_AA)
+    # Colour bar.
+    bx = _MARGIN_L + w * k + 15
+    bh = h * k
+    ramp = np.linspace(vmax, vmin, max(bh, 2))[:, None].repeat(16, axis=1)
+    canvas[_MARGIN_T : _MARGIN_T + bh, bx : bx + 16] = colorize(ramp, vmin, vmax)[:bh]
+    for frac in (0.0, 0.5, 1.0):
+        val = vmax - frac * (vmax - vmin)
+        py = int(_MARGIN_T + frac * (bh - 1))
+        cv2.putText(canvas, f"{val:.3g}", (bx + 20, py + 4), font, 0.36, black, 1, cv2.LINE_AA)
+    cv2.putText(canvas, unit, (bx, _MARGIN_T - 6), font, 0.4, black, 1, cv2.LINE_AA)
+    return canvas
+
+
+def write_heatmap_png(
+    path: str, image: ArrayLike, origin_m: ArrayLike, cell_m: float, **kw: object
+) -> None:
+    """Render with :func:`render_heatmap` and write a PNG."""
+    img = render_heatmap(image, origin_m, cell_m, **kw)  # type: ignore[arg-type]
+    cv2.imwrite(path, img)

@@ -1,0 +1,201 @@
+"""Digital twin from the scan's laser points (SPEC §5.8, thesis ch. 4.4).
+
+Laser hits (and the probe contact centres) with normals from the tool axis at the time
+of each reading → voxel down-sampling → Open3D ball pivoting → one Laplacian smoothing
+pass → a mesh. NDT layers (C-scan values, friction) become vertex attributes and
+colours; vertices farther than half the probe face from the probe's contact path are
+marked un-scanned (``scanned = 0``, drawn magenta). Exports PLY (with the attributes)
+and GLB (colours) via trimesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import trimesh
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from .errors import ReconstructionError
+from .heatmap import colorize
+
+F64 = NDArray[np.float64]
+UNSCANNED_RGB = (255, 0, 255)
+
+
+@dataclass
+class Twin:
+    """A reconstructed mesh with per-vertex layers.
+
+    Attributes:
+        mesh: Triangle mesh in the base frame [m] (vertex colours show ``color_by``).
+        layers: Per-vertex values (V,) by name (``scanned``, ``amplitude``, ``friction`` ...).
+        color_by: Layer the colours show.
+    """
+
+    mesh: trimesh.Trimesh
+    layers: dict[str, F64] = field(default_factory=dict)
+    color_by: str = "scanned"
+
+    def export(self, directory: str | Path, stem: str = "twin") -> tuple[Path, Path]:
+        """Write ``<stem>.ply`` (with layers as vertex properties) and ``<stem>.glb``."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        m = self.mesh.copy()
+        for k, v in self.layers.items():
+            m.vertex_attributes[k] = np.asarray(v, dtype=np.float32)
+        ply = d / f"{stem}.ply"
+        ply.write_bytes(m.export(file_type="ply", include_attributes=True))
+        glb = d / f"{stem}.glb"
+        glb.write_bytes(trimesh.Scene(self.mesh).export(file_type="glb"))
+        return ply, glb
+
+
+def surface_points(
+    laser_points_base: ArrayLike,
+    T_base_tcp: ArrayLike,
+    contact: ArrayLike,
+    *,
+    voxel_m: float = 0.002,
+    include_tcp: bool = True,
+) -> tuple[F64, F64]:
+    """Surface samples and normals from recorded telemetry, while in contact.
+
+    Args:
+        laser_points_base: (N, L, 3) laser hits in the base frame; NaN without return.
+        T_base_tcp: (N, 4, 4) tool poses.
+        contact: (N,) contact flags.
+        voxel_m: Down-sampling voxel [m].
+        include_tcp: Add the probe contact centres (the tcp lies on the surface at the
+            nominal force).
+
+    Returns:
+        points (P, 3) and unit outward normals (P, 3) (minus tool z at the reading).
+    """
+    lp = np.asarray(laser_points_base, dtype=np.float64)
+    T = np.asarray(T_base_tcp, dtype=np.float64)
+    c = np.asarray(contact, dtype=bool)
+    n_tool = -T[:, :3, 2]
+    pts = [lp[c].reshape(-1, 3)]
+    nrm = [np.repeat(n_tool[c], lp.shape[1], axis=0)]
+    if include_tcp:
+        pts.append(T[c, :3, 3])
+        nrm.append(n_tool[c])
+    P = np.concatenate(pts)
+    N = np.concatenate(nrm)
+    ok = np.all(np.isfinite(P), axis=1)
+    P, N = P[ok], N[ok]
+    if len(P) == 0:
+        return P, N
+    key = np.floor(P / voxel_m).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    cnt = np.bincount(inv).astype(np.float64)
+    Pm = np.stack([np.bincount(inv, weights=P[:, i]) for i in range(3)], axis=1) / cnt[:, None]
+    Nm = np.stack([np.bincount(inv, weights=N[:, i]) for i in range(3)], axis=1)
+    Nm /= np.linalg.norm(Nm, axis=1, keepdims=True)
+    del first
+    return Pm, Nm
+
+
+def ball_pivot_mesh(
+    points: ArrayLike, normals: ArrayLike, *, radii_m: tuple[float, ...] | None = None
+) -> trimesh.Trimesh:
+    """Ball pivoting (Open3D) + one Laplacian pass.
+
+    Args:
+        points: (P, 3) samples [m].
+        normals: (P, 3) outward normals.
+        radii_m: Ball radii; default 1.5, 3, 6 and 12 times the median neighbour spacing
+            (the laser tracks of neighbouring lines are farther apart than the samples
+            along a track).
+
+    Raises:
+        ReconstructionError: Fewer than 10 points or no triangle formed.
+    """
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) < 10:
+        raise ReconstructionError(f"ball pivoting needs at least 10 points, got {len(P)}")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
+    if radii_m is None:
+        d, _ = cKDTree(P).query(P, k=2)
+        s = float(np.median(d[:, 1]))
+        radii_m = tuple(s * f for f in (1.5, 3.0, 6.0, 12.0))
+    mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(
+        pcd, o3d.utility.DoubleVector(list(radii_m))
+    )
+    if len(mesh.triangles) == 0:
+        raise ReconstructionError("ball pivoting formed no triangle; the points are too sparse")
+    mesh = mesh.filter_smooth_laplacian(number_of_iterations=1)
+    mesh.remove_degenerate_triangles()
+    mesh.remove_unreferenced_vertices()
+    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.triangles), process=False)
+
+
+def build_twin(
+    points: ArrayLike,
+    normals: ArrayLike,
+    *,
+    probe_path_base: ArrayLike,
+    probe_half_width_m: float,
+    layers: dict[str, tuple[F64, F64]] | None = None,
+    color_by: str = "scanned",
+    layer_radius_m: float = 0.004,
+) -> Twin:
+    """Mesh the samples and attach NDT layers.
+
+    Args:
+        points: (P, 3) surface samples [m].
+        normals: (P, 3) outward normals.
+        probe_path_base: (K, 3) probe contact centres (where the probe actually was).
+        probe_half_width_m: Half the probe face: vertices farther from the path are
+            un-scanned.
+        layers: name → (positions (M, 3) [m], values (M,)); each vertex takes the value
+            of the nearest position within ``layer_radius_m`` (else NaN).
+        color_by: Layer shown as vertex colours (viridis; un-scanned magenta).
+        layer_radius_m: Search radius of the layer lookup [m].
+    """
+    mesh = ball_pivot_mesh(points, normals)
+    V = np.asarray(mesh.vertices)
+    path = np.asarray(probe_path_base, dtype=np.float64).reshape(-1, 3)
+    d, _ = cKDTree(path).query(V) if len(path) else (np.full(len(V), np.inf), None)
+    out: dict[str, F64] = {"scanned": (d <= probe_half_width_m).astype(np.float64)}
+    for name, (pos, val) in (layers or {}).items():
+        pos = np.asarray(pos, dtype=np.float64).reshape(-1, 3)
+        val = np.asarray(val, dtype=np.float64).reshape(-1)
+        ok = np.isfinite(val) & np.all(np.isfinite(pos), axis=1)
+        if not np.any(ok):
+            out[name] = np.full(len(V), np.nan)
+            continue
+        dd, ii = cKDTree(pos[ok]).query(V)
+        out[name] = np.where(dd <= layer_radius_m, val[ok][ii], np.nan)
+    colour_twin(mesh, out, color_by)
+    return Twin(mesh, out, color_by)
+
+
+def colour_twin(mesh: trimesh.Trimesh, layers: dict[str, F64], color_by: str) -> None:
+    """Set vertex colours from a layer (viridis; NaN grey; un-scanned magenta)."""
+    scanned = layers["scanned"] > 0.5
+    if color_by == "scanned" or color_by not in layers:
+        rgb = np.where(scanned[:, None], np.array([[60, 170, 90]]), np.array([UNSCANNED_RGB]))
+    else:
+        v = layers[color_by]
+        fin = v[np.isfinite(v)]
+        lo, hi = (
+            (float(np.percentile(fin, 1)), float(np.percentile(fin, 99))) if fin.size else (0, 1)
+        )
+        bgr = colorize(v[None, :], lo, hi)[0]
+        rgb = bgr[:, ::-1].astype(np.int64)
+        rgb[~scanned] = UNSCANNED_RGB
+    rgba = np.concatenate([rgb, np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)
+    mesh.visual.vertex_colors = rgba
+
+
+def distance_to_mesh(twin_vertices: ArrayLike, truth: trimesh.Trimesh) -> F64:
+    """Unsigned distance (V,) [m] of vertices to a reference mesh (simulation ground truth)."""
+    _, d, _ = trimesh.proximity.closest_point(truth, np.asarray(twin_vertices, dtype=np.float64))
+    return np.asarray(d, dtype=np.float64)
