@@ -57,7 +57,12 @@ class HullScene:
     post: tuple[float, float, float, float] | None = None  # (x, y, half width, height)
 
     def surface(self, y: F64, z: F64) -> F64:
-        bulge = self.beam / 2 * (1 - (2 * y / self.length) ** 2) * (1 - ((z - self.z_mid) / self.draft) ** 2)
+        bulge = (
+            self.beam
+            / 2
+            * (1 - (2 * y / self.length) ** 2)
+            * (1 - ((z - self.z_mid) / self.draft) ** 2)
+        )
         return np.stack([self.x0 - bulge, y, z], axis=-1)
 
     def _not_hole(self, c: F64) -> NDArray[np.bool_]:
@@ -95,6 +100,14 @@ class SyntheticCapture:
     K: F64
     T_base_camera: F64
     scene: HullScene
+    meshes: list[tuple[F64, NDArray[np.int32]]]
+    visible: list[NDArray[np.int64]]
+
+    def visible_meshes(self) -> list[tuple[F64, NDArray[np.int32]]]:
+        """Triangles of every scene mesh that at least one pixel ray hit (what the camera saw)."""
+        return [
+            (V, F[vis]) for (V, F), vis in zip(self.meshes, self.visible, strict=True) if vis.size
+        ]
 
 
 def intrinsics(width: int = 1280, height: int = 720) -> F64:
@@ -116,7 +129,13 @@ def render(
     """Ray cast the scene from a camera at ``eye`` looking at ``target`` (base frame)."""
     T = look_at(np.array(eye), np.array(target))
     return render_pose(
-        scene, T, width=width, height=height, seed=seed, noise=noise, grazing_drop_deg=grazing_drop_deg
+        scene,
+        T,
+        width=width,
+        height=height,
+        seed=seed,
+        noise=noise,
+        grazing_drop_deg=grazing_drop_deg,
     )
 
 
@@ -132,9 +151,9 @@ def render_pose(
 ) -> SyntheticCapture:
     """Ray cast the scene from the optical camera pose T (4, 4) in the base frame."""
     rs = o3d.t.geometry.RaycastingScene()
-    part_id = rs.add_triangles(scene.part_mesh())
-    for m in scene.other_meshes():
-        rs.add_triangles(m)
+    all_meshes = [scene.part_mesh(), *scene.other_meshes()]
+    ids = [rs.add_triangles(m) for m in all_meshes]
+    part_id = ids[0]
     K = intrinsics(width, height)
     u, v = np.meshgrid(np.arange(width), np.arange(height))
     d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
@@ -143,6 +162,12 @@ def render_pose(
     ans = rs.cast_rays(o3d.core.Tensor(rays))
     Z = ans["t_hit"].numpy().astype(np.float64)
     geom = ans["geometry_ids"].numpy()
+    prim = ans["primitive_ids"].numpy()
+    visible = [np.unique(prim[geom == g]).astype(np.int64) for g in ids]
+    meshes = [
+        (m.vertex.positions.numpy().astype(np.float64), m.triangle.indices.numpy().astype(np.int32))
+        for m in all_meshes
+    ]
     nrm = ans["primitive_normals"].numpy().astype(np.float64)
     Z[~np.isfinite(Z)] = 0.0
     true = Z.copy()
@@ -161,6 +186,8 @@ def render_pose(
         K=K,
         T_base_camera=T,
         scene=scene,
+        meshes=meshes,
+        visible=visible,
     )
 
 
@@ -168,7 +195,9 @@ def distance_to_part(scene: HullScene, points: F64) -> F64:
     """Unsigned distance (M,) [m] from points to the true part surface."""
     rs = o3d.t.geometry.RaycastingScene()
     rs.add_triangles(scene.part_mesh())
-    return rs.compute_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy().astype(float)
+    return (
+        rs.compute_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy().astype(float)
+    )
 
 
 def robot_capture(

@@ -1,0 +1,96 @@
+"""The ``plan`` job kind: a stored (or on-disk) capture + an ROI → ``plan.json`` artifact."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field, model_validator
+
+from .context import JobContext
+from .registry import job_kind
+
+
+class PlanOptions(BaseModel):
+    strategy: Literal["closest", "longest", "shortest"] = "longest"
+    direction: Literal["rows", "cols"] = "rows"
+    spacing_m: float = Field(0.020, gt=0.0, le=0.5, description="Largest line spacing [m].")
+    step_m: float = Field(0.010, gt=0.0, le=0.5, description="Largest waypoint step [m].")
+    tool: str = "cw_probe"
+    margin_m: float = Field(0.01, ge=0.0, le=0.2)
+    jump_threshold_rad: float = Field(0.5, gt=0.0, le=6.3)
+    locate: Literal["large", "none"] = "large"
+    standoff_m: float = Field(0.05, ge=0.0, le=0.5)
+    seed: int = 0
+
+
+class PlanParams(BaseModel):
+    capture_id: str | None = Field(None, description="Id of a stored capture.")
+    capture_dir: str | None = Field(None, description="Directory in the capture format.")
+    roi: dict[str, Any] = Field(description='roi.json content: {"polygons": [[[u, v], ...]]}.')
+    options: PlanOptions = Field(default_factory=PlanOptions)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> PlanParams:
+        if (self.capture_id is None) == (self.capture_dir is None):
+            raise ValueError("give exactly one of capture_id or capture_dir")
+        return self
+
+
+@job_kind("plan", params=PlanParams)
+def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
+    """Plan a collision-checked raster scan of an ROI of a capture and store plan.json."""
+    from backend.db import crud
+    from backend.perception.capture import load_capture
+    from backend.perception.roi import parse_roi
+    from backend.planning.plan import make_plan
+
+    from .capture_io import load_capture as load_stored_capture
+
+    roi = parse_roi(params.roi)
+    ctx.report(0.02, stage="loading capture")
+    if params.capture_id is not None:
+        with ctx.session_factory() as session:
+            capture = load_stored_capture(session, ctx.store, capture_id=params.capture_id)
+    else:
+        capture = load_capture(Path(str(params.capture_dir)))
+    ctx.check_cancelled()
+
+    def progress(fraction: float, stage: str) -> None:
+        ctx.report(0.05 + 0.85 * fraction, stage=stage)
+        ctx.check_cancelled()
+
+    plan = make_plan(capture, roi, progress=progress, **params.options.model_dump())
+    doc = plan.to_dict()
+    data = json.dumps(doc).encode()
+    ctx.report(0.92, stage="storing")
+    info = ctx.store.put_bytes(data)
+    result: dict[str, Any] = {
+        "plan_digest": info.digest,
+        "n_waypoints": doc["meta"]["n_waypoints"],
+        "n_rejected": doc["meta"]["n_rejected"],
+        "strategy": doc["strategy"],
+        "timings_ms": doc["timings_ms"],
+    }
+    with ctx.session_factory() as session:
+        crud.register_artifact(
+            session, info=info, media_type="application/json", original_name="plan.json"
+        )
+        if params.capture_id is not None:
+            n_raster = max(int(doc["meta"]["n_raster_waypoints"]), 1)
+            row = crud.create_plan(
+                session,
+                capture_id=params.capture_id,
+                plan_digest=info.digest,
+                params=params.model_dump(),
+                n_waypoints=int(doc["meta"]["n_waypoints"]),
+                n_lines=int(doc["meta"]["n_lines"]),
+                reachable_fraction=doc["meta"]["n_waypoints"] / n_raster,
+                estimated_duration_s=None if plan.approach is None else plan.approach.duration_s,
+                summary={"timings_ms": doc["timings_ms"], "n_rejected": doc["meta"]["n_rejected"]},
+                job_id=ctx.job_id,
+            )
+            result["plan_id"] = row.id
+        session.commit()
+    return result
