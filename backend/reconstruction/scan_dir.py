@@ -83,7 +83,9 @@ def _json_safe(v: Any) -> Any:
     return v
 
 
-def _save_layer(d: Path, name: str, grid: CScanGrid, frame: SurfaceFrame, unit: str) -> dict[str, Path]:
+def _save_layer(
+    d: Path, name: str, grid: CScanGrid, frame: SurfaceFrame, unit: str
+) -> dict[str, Path]:
     npz = d / f"{name}.npz"
     np.savez_compressed(
         npz,
@@ -97,7 +99,9 @@ def _save_layer(d: Path, name: str, grid: CScanGrid, frame: SurfaceFrame, unit: 
     key = name.removeprefix("cscan_")
     scale, shown_unit, title = _DISPLAY.get(key, (1.0, unit, key))
     png = d / f"{name}.png"
-    write_heatmap_png(str(png), grid.image, grid.origin_m, grid.cell_m, title=title, unit=shown_unit, scale=scale)
+    write_heatmap_png(
+        str(png), grid.image, grid.origin_m, grid.cell_m, title=title, unit=shown_unit, scale=scale
+    )
     return {f"{name}.npz": npz, f"{name}.png": png}
 
 
@@ -126,11 +130,11 @@ def write_scan_dir(
     d.mkdir(parents=True, exist_ok=True)
     out = ScanOutputs(directory=d, summary=scan_summary(result))
     tel = result.recorder.telemetry()
-    np.savez_compressed(d / "telemetry.npz", **tel)
+    np.savez_compressed(d / "telemetry.npz", **tel)  # type: ignore[arg-type]
     out.files["telemetry.npz"] = d / "telemetry.npz"
     asc = result.recorder.ascan_arrays()
     if len(asc["samples"]):
-        np.savez_compressed(d / "ascans.npz", **asc)
+        np.savez_compressed(d / "ascans.npz", **asc)  # type: ignore[arg-type]
         out.files["ascans.npz"] = d / "ascans.npz"
 
     scan = (tel["stage"] == SCAN) & tel["contact"]
@@ -155,7 +159,9 @@ def write_scan_dir(
                 ut, asc["T_base_tcp"][:, :3, 3], frame, cell_m=cell_m, origin_m=origin, shape=shape
             ):
                 out.layers.append(layer)
-                out.files.update(_save_layer(d, f"cscan_{layer.kind}", layer.grid, frame, layer.unit))
+                out.files.update(
+                    _save_layer(d, f"cscan_{layer.kind}", layer.grid, frame, layer.unit)
+                )
         else:
             out.summary["probe_offset_std_mm"] = None
         mu = friction_coefficient(tel["wrench"][scan])

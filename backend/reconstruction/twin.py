@@ -48,7 +48,7 @@ class Twin:
         for k, v in self.layers.items():
             m.vertex_attributes[k] = np.asarray(v, dtype=np.float32)
         ply = d / f"{stem}.ply"
-        ply.write_bytes(m.export(file_type="ply", include_attributes=True))
+        ply.write_bytes(bytes(m.export(file_type="ply", include_attributes=True)))  # type: ignore[arg-type]
         glb = d / f"{stem}.glb"
         glb.write_bytes(trimesh.Scene(self.mesh).export(file_type="glb"))
         return ply, glb
@@ -95,10 +95,10 @@ def surface_points(
     inv = inv.reshape(-1)
     cnt = np.bincount(inv).astype(np.float64)
     Pm = np.stack([np.bincount(inv, weights=P[:, i]) for i in range(3)], axis=1) / cnt[:, None]
-    Nm = np.stack([np.bincount(inv, weights=N[:, i]) for i in range(3)], axis=1)
-    Nm /= np.linalg.norm(Nm, axis=1, keepdims=True)
+    Nm = np.stack([np.bincount(inv, weights=N[:, i]) for i in range(3)], axis=1).astype(np.float64)
+    Nm = Nm / np.linalg.norm(Nm, axis=1, keepdims=True)
     del first
-    return Pm, Nm
+    return np.asarray(Pm, dtype=np.float64), np.asarray(Nm, dtype=np.float64)
 
 
 def ball_pivot_mesh(
@@ -192,7 +192,7 @@ def colour_twin(mesh: trimesh.Trimesh, layers: dict[str, F64], color_by: str) ->
         rgb = bgr[:, ::-1].astype(np.int64)
         rgb[~scanned] = UNSCANNED_RGB
     rgba = np.concatenate([rgb, np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)
-    mesh.visual.vertex_colors = rgba
+    mesh.visual.vertex_colors = rgba  # type: ignore[union-attr]
 
 
 def distance_to_mesh(twin_vertices: ArrayLike, truth: trimesh.Trimesh) -> F64:
