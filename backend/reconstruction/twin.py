@@ -98,7 +98,11 @@ def surface_points(
     Nm = np.stack([np.bincount(inv, weights=N[:, i]) for i in range(3)], axis=1).astype(np.float64)
     Nm = Nm / np.linalg.norm(Nm, axis=1, keepdims=True)
     del first
-    return np.asarray(Pm, dtype=np.float64), np.asarray(Nm, dtype=np.float64)
+    # A track lying on a voxel boundary splits into two near-duplicate rows; merge them.
+    pairs = cKDTree(Pm).query_pairs(0.5 * voxel_m, output_type="ndarray")
+    keep = np.ones(len(Pm), dtype=bool)
+    keep[np.unique(pairs[:, 1])] = False
+    return np.asarray(Pm[keep], dtype=np.float64), np.asarray(Nm[keep], dtype=np.float64)
 
 
 def ball_pivot_mesh(
@@ -109,9 +113,10 @@ def ball_pivot_mesh(
     Args:
         points: (P, 3) samples [m].
         normals: (P, 3) outward normals.
-        radii_m: Ball radii; default 1.5, 3, 6 and 12 times the median neighbour spacing
-            (the laser tracks of neighbouring lines are farther apart than the samples
-            along a track).
+        radii_m: Ball radii; default 2, 4 and 8 times the 90th percentile of the
+            nearest-neighbour spacing (voxel-averaged samples cluster, so the median
+            spacing understates the sampling; neighbouring laser tracks lie farther apart
+            than samples along a track).
 
     Raises:
         ReconstructionError: Fewer than 10 points or no triangle formed.
@@ -123,8 +128,8 @@ def ball_pivot_mesh(
     pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
     if radii_m is None:
         d, _ = cKDTree(P).query(P, k=2)
-        s = float(np.median(d[:, 1]))
-        radii_m = tuple(s * f for f in (1.5, 3.0, 6.0, 12.0))
+        s = float(np.percentile(d[:, 1], 90))
+        radii_m = tuple(s * f for f in (2.0, 4.0, 8.0))
     mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(
         pcd, o3d.utility.DoubleVector(list(radii_m))
     )

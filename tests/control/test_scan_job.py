@@ -1,0 +1,108 @@
+"""The ``scan`` job end to end on SQLite: rows, artifacts, live state, protective stop."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import backend.jobs.kinds_scan  # noqa: F401  (registers the kind)
+from backend.db import crud
+from backend.db.models import Job, JobState
+from backend.db.models.scan import ScanState
+from backend.jobs import lifecycle, submit
+from backend.jobs.events import Event
+from backend.jobs.runner import run_claimed
+from backend.storage import ArtifactStore
+from sim.cell import build_cell, truth_raster_plan
+
+from ..jobs.support import fast_settings, migrated_factory
+
+
+class Collect:
+    """An EventPublisher that keeps every event."""
+
+    def __init__(self) -> None:
+        self.events: list[Event] = []
+
+    def publish(self, event: Event) -> None:
+        self.events.append(event)
+
+
+@pytest.fixture(scope="module")
+def plan_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    cell = build_cell("cfrp_plate", 0)
+    doc = truth_raster_plan(
+        cell, center_part=[-0.3, -0.1, 0.0], size_m=(0.06, 0.02), spacing_m=0.02
+    )
+    p = tmp_path_factory.mktemp("plan") / "plan.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def _run(tmp_path: Path, params: dict[str, Any]) -> tuple[Job, Collect, Any, ArtifactStore, float]:
+    url = f"sqlite:///{tmp_path / 'jobs.db'}"
+    factory = migrated_factory(url)
+    store = ArtifactStore(tmp_path / "artifacts")
+    settings = fast_settings(tmp_path, url, job_timeout_s=300.0)
+    with factory() as s:
+        job = submit(s, kind="scan", params=params)
+        job_id = job.id
+    claim = lifecycle.claim(factory, job_id=job_id, worker_id="test")
+    assert claim is not None
+    events = Collect()
+    t0 = time.monotonic()
+    run_claimed(claim, settings=settings, session_factory=factory, store=store, events=events)
+    wall = time.monotonic() - t0
+    with factory() as s:
+        row = s.get(Job, job_id)
+        assert row is not None
+        s.expunge(row)
+    return row, events, factory, store, wall
+
+
+def test_scan_job_persists_results_and_streams_state(tmp_path: Path, plan_file: Path) -> None:
+    job, events, factory, store, wall = _run(
+        tmp_path, {"scene": "cfrp_plate", "station": 0, "plan": str(plan_file), "speed": 0.03}
+    )
+    assert job.state == JobState.succeeded, job.error
+    res = job.result
+    states = [e for e in events.events if e.get("topic") == "robot.state"]
+    span = states[-1]["time"] - states[0]["time"]
+    assert span > 0.5 and (len(states) - 1) / span >= 20.0  # while the robot moves
+    d = states[-1]["data"]
+    assert len(d["q"]) == 6 and len(d["T_base_tcp"]) == 4 and "force_n" in d
+    stages = {e.get("stage") for e in events.events if e["type"] == "progress"}
+    assert {"couple", "scan", "storing"} <= stages
+    with factory() as s:
+        scan = crud.get_scan(s, scan_id=res["scan_id"])
+        assert scan.state == ScanState.completed and scan.telemetry_digest
+        kinds = {c.kind.value for c in crud.list_cscans(s, scan_id=scan.id)}
+        assert {"amplitude", "tof", "friction"} <= kinds
+        twin = crud.get_twin(s, twin_id=res["twin_id"])
+        assert twin.ply_digest and twin.glb_digest
+    with store.open(res["artifacts"]["summary.json"]) as f:
+        summary = json.loads(f.read())
+    assert summary["completed"] and abs(summary["force_mean_n"] - 50.0) < 1.0
+
+
+def test_force_spike_fails_the_job_and_keeps_the_data(tmp_path: Path, plan_file: Path) -> None:
+    job, _, factory, _, _ = _run(
+        tmp_path,
+        {
+            "scene": "cfrp_plate",
+            "plan": str(plan_file),
+            "faults": {"force_spike": [3.5, 0.05, 200.0]},
+        },
+    )
+    assert job.state == JobState.failed
+    assert job.error is not None and "over_force" in job.error
+    with factory() as s:
+        scans, n = crud.list_scans(s)
+        assert n == 1
+        scan = scans[0]
+        assert scan.state == ScanState.aborted and scan.telemetry_digest is not None
+        assert scan.summary["stops"][0]["reason"] == "over_force"
