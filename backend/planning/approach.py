@@ -100,8 +100,27 @@ def trapezoid_duration(dq: F64, v_max: F64, a_max: F64) -> float:
     return float(t.max())
 
 
+def _fraction(dq: F64, D: float, v: F64, a: F64) -> float | None:
+    """Acceleration-phase fraction f of a synchronised trapezoid of duration D [s] that
+    keeps every joint within v and a; None if no f does.
+
+    With progress s(τ) accelerating for f·D, cruising and decelerating for f·D, joint j
+    peaks at |dq_j| / ((1 − f) D) and accelerates at |dq_j| / (f (1 − f) D²).
+    """
+    d = np.abs(dq)
+    c = float(np.max(d / (a * D * D)))
+    if c > 0.25:
+        return None
+    f_lo = 0.5 * (1.0 - np.sqrt(1.0 - 4.0 * c))
+    f_hi = min(1.0 - float(np.max(d / (v * D))), 0.5)
+    return float(f_lo) if f_lo <= f_hi + 1e-12 else None
+
+
 def time_parameterize(path: F64, robot: RobotDescription = UR10E, *, scale: float = 1.0) -> F64:
     """Arrival times (K,) [s] at the vertices of a path (K, 6), rest at each vertex.
+
+    Each segment starts from the slowest joint's own fastest trapezoid and is stretched
+    (1 % at a time) until one synchronised profile keeps every joint within limits.
 
     Args:
         path: Joint path [rad].
@@ -109,30 +128,46 @@ def time_parameterize(path: F64, robot: RobotDescription = UR10E, *, scale: floa
         scale: Fraction of the limits to use (0, 1].
     """
     v, a = robot.v_max * scale, robot.a_max * scale
-    dts = [trapezoid_duration(path[i + 1] - path[i], v, a) for i in range(path.shape[0] - 1)]
+    dts = []
+    for i in range(path.shape[0] - 1):
+        dq = path[i + 1] - path[i]
+        D = max(trapezoid_duration(dq, v, a), 1e-9)
+        while np.any(dq) and _fraction(dq, D, v, a) is None:
+            D *= 1.01
+        dts.append(D if np.any(dq) else 0.0)
     return np.r_[0.0, np.cumsum(dts)]
 
 
-def sample_trajectory(path: F64, times: F64, t: ArrayLike) -> F64:
+def sample_trajectory(
+    path: F64, times: F64, t: ArrayLike, robot: RobotDescription = UR10E, *, scale: float = 1.0
+) -> F64:
     """Configurations (T, 6) at times t of the synchronised trapezoidal profile.
 
-    Within a segment of duration D, progress s(τ) ∈ [0, 1] follows a symmetric
-    trapezoid with the acceleration phase a quarter of D when the move is speed
-    limited; the shape is the same for all joints, so the path stays on the line.
+    All joints of a segment share one progress profile s(τ), so the motion stays on the
+    joint-space line; its acceleration fraction is the one :func:`time_parameterize`
+    found feasible for the segment.
     """
+    v, a = robot.v_max * scale, robot.a_max * scale
     tt = np.clip(np.asarray(t, dtype=np.float64), 0.0, times[-1])
     k = np.clip(np.searchsorted(times, tt, side="right") - 1, 0, len(times) - 2)
-    D = np.maximum(times[k + 1] - times[k], 1e-12)
-    tau = (tt - times[k]) / D
-    # s(τ): constant acceleration to τ = 1/4, cruise, decelerate from τ = 3/4.
-    ta = 0.25
-    vmax = 1.0 / (1.0 - ta)
-    s = np.where(
-        tau < ta,
-        0.5 * vmax / ta * tau**2,
-        np.where(tau <= 1 - ta, vmax * (tau - 0.5 * ta), 1.0 - 0.5 * vmax / ta * (1 - tau) ** 2),
-    )
-    return np.asarray(path[k] + s[:, None] * (path[k + 1] - path[k]))
+    out = np.empty((tt.size, 6))
+    for seg in np.unique(k):
+        sel = k == seg
+        D = times[seg + 1] - times[seg]
+        dq = path[seg + 1] - path[seg]
+        if D <= 0:
+            out[sel] = path[seg + 1]
+            continue
+        f = _fraction(dq, D, v, a) or 0.5
+        tau = (tt[sel] - times[seg]) / D
+        vp = 1.0 / (1.0 - f)
+        s_ = np.where(
+            tau < f,
+            0.5 * vp / f * tau**2,
+            np.where(tau <= 1 - f, vp * (tau - 0.5 * f), 1.0 - 0.5 * vp / f * (1 - tau) ** 2),
+        )
+        out[sel] = path[seg] + s_[:, None] * dq
+    return out
 
 
 def rrt_connect(

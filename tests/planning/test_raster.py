@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -56,7 +58,7 @@ def worst_gap(raster) -> float:  # type: ignore[no-untyped-def]
     near_hole = np.hypot(raster.points[:, 1] - HOLE[0], raster.points[:, 2] - HOLE[1]) < (
         ROI_HOLE_RADIUS + APERTURE
     )
-    for a, b in zip(lines[:-1], lines[1:], strict=True):
+    for a, b in itertools.pairwise(lines):
         ia, ib = np.nonzero(raster.line == a)[0], np.nonzero(raster.line == b)[0]
         A, B = raster.points[ia], raster.points[ib]
         d = np.linalg.norm(A[:, None] - B[None], axis=2)
