@@ -65,7 +65,7 @@ def _run(tmp_path: Path, params: dict[str, Any]) -> tuple[Job, Collect, Any, Art
 
 
 def test_scan_job_persists_results_and_streams_state(tmp_path: Path, plan_file: Path) -> None:
-    job, events, factory, store, wall = _run(
+    job, events, factory, store, _wall = _run(
         tmp_path, {"scene": "cfrp_plate", "station": 0, "plan": str(plan_file), "speed": 0.03}
     )
     assert job.state == JobState.succeeded, job.error
