@@ -10,7 +10,9 @@ import typer
 
 from . import db as db_cli
 from . import jobs as jobs_cli
+from . import plan as plan_cli
 from . import robot as robot_cli
+from . import scan as scan_cli
 from . import serve as serve_cli
 from . import worker as worker_cli
 
@@ -25,6 +27,8 @@ app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel job
 app.add_typer(robot_cli.app, name="robot", help="Robot description and tool calibration.")
 serve_cli.register(app)
 worker_cli.register(app)
+plan_cli.register(app)
+scan_cli.register(app)
 
 
 def _add_sim() -> None:

@@ -11,7 +11,12 @@ import importlib
 
 from .registry import JobKind, registered_kinds
 
-KIND_MODULES: tuple[str, ...] = ("backend.jobs.selftest", "backend.jobs.kinds_sim")
+KIND_MODULES: tuple[str, ...] = (
+    "backend.jobs.selftest",
+    "backend.jobs.kinds_sim",
+    "backend.jobs.kinds_plan",
+    "backend.jobs.kinds_scan",
+)
 """Dotted module names imported by :func:`load_kinds`."""
 
 
