@@ -59,6 +59,7 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
     install_problem_handlers(app)
     app.include_router(health.router)
     _include_resource_routers(app)
+    _mount_operator_pages(app)
     return app
 
 
@@ -67,3 +68,10 @@ def _include_resource_routers(app: FastAPI) -> None:
 
     for module in (parts, captures, jobs, artifacts, sim):
         app.include_router(module.router, prefix="/api/v1")
+
+
+def _mount_operator_pages(app: FastAPI) -> None:
+    """The static pages at ``/`` (they call this same API from the browser)."""
+    from frontend.web import mount_static
+
+    mount_static(app)
