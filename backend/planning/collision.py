@@ -181,7 +181,10 @@ class CollisionChecker:
         self._tree = cKDTree(self.exact_points)
         self._fcl: Any = None
         m = self.model
-        self._arm_prims = np.array([not p.is_tool for p in m.primitives])
+        # The base link never moves: whatever it stands on (floor, pedestal) it touches in
+        # every configuration, so it takes part in self-collision only.
+        self._arm_prims = np.array([not p.is_tool and p.frame != 0 for p in m.primitives])
+        self._env_prims = np.array([p.frame != 0 for p in m.primitives])
         prims_ = m.primitives
         self._prim_spheres = [np.nonzero(m.prim == k)[0] for k in range(len(prims_))]
         self._tool_prims = np.array([p.is_tool for p in prims_])
@@ -412,7 +415,7 @@ class CollisionChecker:
         out_c = np.zeros(n, dtype=bool)
         out_b = np.full(n, -1, dtype=np.int64)
         out_s = np.zeros(n, dtype=bool)
-        mask = np.ones(len(self.model.primitives), dtype=bool) if tool_env else self._arm_prims
+        mask = self._env_prims if tool_env else self._arm_prims
         for s in range(0, n, chunk):
             T = frame_poses(Q[s : s + chunk], self.robot)
             pc = None if patch is None else patch[s : s + chunk]
@@ -439,7 +442,7 @@ class CollisionChecker:
             if patch_centers is None
             else np.asarray(patch_centers, dtype=np.float64).reshape(-1, 3)
         )
-        c, b = self._env(T, ~self._arm_prims, patch)
+        c, b = self._env(T, self._tool_prims, patch)
         return CollisionResult(c, b, np.zeros_like(c))
 
     def free(self, q: ArrayLike, **kwargs: Any) -> NDArray[np.bool_]:

@@ -267,16 +267,25 @@ def make_plan(
     t = lap("cspace", t)
     say(0.75, "approach")
     approach = None
+    approach_error: str | None = None if q_now is not None else "the capture has no joint positions"
     if q_now is not None:
         q_start = cs.joint_path[0]
         T0 = raster.T_base_tcp[cs.waypoint_index[0]]
         q_pre = pre_contact(checker, T0, q_start, standoff_m, robot) if standoff_m > 0 else None
         target = q_start if q_pre is None else q_pre
-        ap = plan_approach(checker, q_now, target, rrt_time_s=rrt_time_s, seed=seed, robot=robot)
-        path = ap.path if q_pre is None else np.vstack([ap.path, q_start])
-        approach = Approach(
-            path, time_parameterize(path, robot), ap.used_rrt, ap.checked_resolution_rad
-        )
+        try:
+            ap = plan_approach(
+                checker, q_now, target, rrt_time_s=rrt_time_s, seed=seed, robot=robot
+            )
+        except NoPlanError as exc:
+            # The scan itself is still valid; the executor must not start without an
+            # approach, so the reason goes into the plan instead of losing the plan.
+            approach_error = exc.message
+        else:
+            path = ap.path if q_pre is None else np.vstack([ap.path, q_start])
+            approach = Approach(
+                path, time_parameterize(path, robot), ap.used_rrt, ap.checked_resolution_rad
+            )
     t = lap("approach", t)
     timings["total"] = round(1e3 * (time.perf_counter() - t_all), 3)
     say(1.0, "done")
@@ -300,6 +309,7 @@ def make_plan(
         "n_rejected": len(cs.rejected),
         "n_lines": int(raster.line_keys.size),
         "collision_stats": dict(checker.stats),
+        "approach_error": approach_error,
     }
     if cs.waypoint_index.size == 0:
         raise NoPlanError("no waypoint survived the pre-planning")
