@@ -35,6 +35,12 @@ class Settings(BaseSettings):
     broker_url: str = Field(
         "redis://127.0.0.1:6379/0", description="Redis URL for queue and events."
     )
+    job_queue: str = Field(
+        "hullscan",
+        min_length=1,
+        max_length=64,
+        description="Dramatiq queue name; separate names let deployments share one Redis.",
+    )
     job_workers: int = Field(2, ge=1, le=64, description="Inline worker processes.")
     job_timeout_s: float = Field(3600.0, gt=0, description="Default wall-clock limit of a job.")
     job_max_attempts: int = Field(

@@ -39,16 +39,15 @@ from .monitor import HeartbeatMonitor
 log = logging.getLogger(__name__)
 
 ACTOR_NAME = "hullscan_run_job"
-DEFAULT_QUEUE = "hullscan"
-QUEUE_ENV = "HULLSCAN_JOB_QUEUE"
 
 
 def default_queue_name() -> str:
-    """The queue jobs go to: ``$HULLSCAN_JOB_QUEUE`` or ``"hullscan"``.
+    """The queue jobs go to: ``settings.job_queue`` (``$HULLSCAN_JOB_QUEUE``, default ``hullscan``).
 
-    Separate queues let several deployments (or test runs) share one Redis.
+    Separate queues let several deployments (or test runs) share one Redis. Read afresh so a
+    worker started with another environment uses its own queue.
     """
-    return os.environ.get(QUEUE_ENV) or DEFAULT_QUEUE
+    return Settings().job_queue
 
 
 def make_broker(settings: Settings, queue_name: str) -> RedisBroker:
