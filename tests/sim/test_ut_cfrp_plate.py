@@ -1,0 +1,73 @@
+"""UT on the built-in ``cfrp_plate`` scene: a line of A-scans across each delamination.
+
+The part's own ``structure_at`` drives the A-scan model and the backend's gates read the
+result back; the back wall must sit at the plate's 7 mm and each defect echo at the depth the
+scene file gives it, exactly where the scene puts the defect.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from backend.ndt import depth_from_tof, front_wall, gate
+from sim.ndt import synthesize_ascans
+from sim.scene import load_scene
+from sim.world import build_world
+
+FS = 100e6
+WEDGE_DELAY_M = 0.010
+
+
+@pytest.fixture(scope="module")
+def plate():  # type: ignore[no-untyped-def]
+    return build_world(load_scene("cfrp_plate")).part
+
+
+@pytest.mark.parametrize("frequency_hz", [5e6, 10e6])
+@pytest.mark.parametrize("defect_index", [0, 1])
+def test_line_of_ascans_shows_back_wall_and_defect(
+    plate, defect_index: int, frequency_hz: float
+) -> None:  # type: ignore[no-untyped-def]
+    defect = plate.defects[defect_index]
+    cx, cy = defect.patch.T_part_patch[:2, 3]
+    x = np.arange(cx - 0.08, cx + 0.08, 0.002)
+    points = np.stack([x, np.full_like(x, cy), np.zeros_like(x)], axis=1)
+    structure = plate.structure_at(points)
+    rng = np.random.default_rng(7 + defect_index)
+    film = np.abs(rng.normal(0.0, 0.36e-3, x.size))
+    scans = synthesize_ascans(
+        structure,
+        WEDGE_DELAY_M + film,
+        frequency_hz=frequency_hz,
+        sample_rate_hz=FS,
+        duration_s=40e-6,
+        rng=rng,
+    )
+    fw = front_wall(scans, sample_rate_hz=FS, search_end_s=20e-6)
+    first = gate(
+        scans,
+        0.6e-6,
+        6e-6,
+        sample_rate_hz=FS,
+        trigger_s=fw.time_of_flight_s,
+        mode="first",
+        threshold=1.5e-3,
+    )
+    depth = depth_from_tof(first.time_of_flight_s, velocity_m_s=plate.material.velocity_m_s)
+
+    # Half-width of the footprint along the line (part x), from the patch's axes.
+    along = np.abs(defect.patch.T_part_patch[0, :2]) @ defect.patch.half_extents_m
+    inside = np.abs(x - cx) < along - 0.004
+    outside = np.abs(x - cx) > along + 0.004
+    assert inside.sum() >= 10 and outside.sum() >= 10
+    # Within 4 mm of the rim the beam straddles the edge and may see no echo above the
+    # threshold; everywhere else an echo is always found.
+    assert np.all(np.isfinite(depth[inside | outside]))
+    # Back wall at the plate thickness away from the defect ...
+    assert np.max(np.abs(depth[outside] - 0.007)) < 0.1e-3
+    # ... and the delamination echo at its true depth over its true footprint.
+    assert np.max(np.abs(depth[inside] - defect.depth_m)) < 0.15e-3
+    found = np.nan_to_num(depth, nan=0.007) < 0.007 - 0.5e-3
+    truth = structure.defect_kind != 0
+    assert np.mean(found == truth) >= 0.95
