@@ -3,7 +3,8 @@
 Accepted: the planner's ``plan.json`` (docs/plan-format.md) or any mapping with
 ``waypoints`` as a list of ``{"p": [x, y, z], "n": [nx, ny, nz], "segment": k}`` (or
 arrays ``p``/``n``/``segment``), optional ``tool_poses`` (N, 4, 4), ``joint_path`` (N, 6)
-and ``approach`` (``{"joint_path": [[6 angles], ...]}`` or a list of configurations).
+and ``approach`` (``{"joint_path" | "path": [[6 angles], ...]}`` or a list of
+configurations; a final configuration equal to ``joint_path[0]`` is dropped).
 Everything is in the robot base frame of the station, metres, outward normals.
 """
 
@@ -118,8 +119,13 @@ def plan_from_dict(data: dict[str, Any]) -> ScanPlan:
     Q = None if jp is None or len(jp) == 0 else _array(jp, (6,), "joint_path")
     ap = data.get("approach")
     if isinstance(ap, dict):
-        ap = ap.get("joint_path", [])
+        # Our fixtures write "joint_path", the planner's plan.json "path".
+        ap = ap.get("joint_path", ap.get("path", []))
     A = np.zeros((0, 6)) if ap is None or len(ap) == 0 else _array(ap, (6,), "approach")
+    if Q is not None and len(A) > 1 and np.allclose(A[-1], Q[0], atol=1e-6):
+        # The planner's approach ends at the start configuration *on* the surface; the
+        # controller goes to a standoff above it and couples along the normal instead.
+        A = A[:-1]
     return ScanPlan(P, N, S, T, Q, A)
 
 

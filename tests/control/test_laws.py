@@ -160,3 +160,27 @@ def test_safety_limits() -> None:
     assert hit is not None and hit[0] == "speed_limit"
     hit = check_limits(force_n=50.0, **{**ok, "tcp_speed_m_s": 1.0})
     assert hit is not None and hit[0] == "speed_limit"
+
+
+def test_plan_parsing_accepts_the_planner_format_and_rejects_bad_input() -> None:
+    from backend.control import PlanFormatError, plan_from_dict
+
+    q0 = [0.1, -1.0, 1.0, -1.0, -1.5, 0.0]
+    doc = {
+        "waypoints": [
+            {"p": [0.5, 0.0, 0.1], "n": [0.0, 0.0, 2.0], "segment": 0},
+            {"p": [0.52, 0.0, 0.1], "n": [0.0, 0.0, 1.0], "segment": 0},
+        ],
+        "joint_path": [q0, q0],
+        "approach": {"path": [[0.0] * 6, q0], "times": [0.0, 1.0]},
+    }
+    plan = plan_from_dict(doc)
+    assert len(plan) == 2 and np.allclose(plan.normals_base[0], [0, 0, 1])
+    assert plan.approach.shape == (1, 6)  # the on-surface start configuration is dropped
+    assert plan.path_length_m() == pytest.approx(0.02)
+    with pytest.raises(PlanFormatError, match="waypoints"):
+        plan_from_dict({"tool_poses": []})
+    with pytest.raises(PlanFormatError, match="non-zero"):
+        plan_from_dict({"waypoints": [{"p": [0, 0, 0], "n": [0, 0, 0]}]})
+    with pytest.raises(PlanFormatError, match="tool_poses"):
+        plan_from_dict({**doc, "tool_poses": [np.eye(4).tolist()]})
