@@ -59,15 +59,24 @@ def test_line_of_ascans_shows_back_wall_and_defect(
     # Half-width of the footprint along the line (part x), from the patch's axes.
     along = np.abs(defect.patch.T_part_patch[0, :2]) @ defect.patch.half_extents_m
     inside = np.abs(x - cx) < along - 0.004
-    outside = np.abs(x - cx) > along + 0.004
+    near_strut = np.min(np.abs(x[:, None] - plate.strut_x[None, :]), axis=1)
+    on_strut = near_strut < 0.5 * plate.p.strut_width - 0.004
+    clear = (np.abs(x - cx) > along + 0.004) & (near_strut > 0.5 * plate.p.strut_width + 0.004)
+    outside = clear
     assert inside.sum() >= 10 and outside.sum() >= 10
-    # Within 4 mm of the rim the beam straddles the edge and may see no echo above the
-    # threshold; everywhere else an echo is always found.
+    # Within 4 mm of a rim the beam straddles the edge, and over a bonded strut the back
+    # wall loses energy into the strut: there the echo may fall below the threshold.
+    # Everywhere else an echo is always found.
     assert np.all(np.isfinite(depth[inside | outside]))
     # Back wall at the plate thickness away from the defect ...
     assert np.max(np.abs(depth[outside] - 0.007)) < 0.1e-3
     # ... and the delamination echo at its true depth over its true footprint.
     assert np.max(np.abs(depth[inside] - defect.depth_m)) < 0.15e-3
+    # Struts show as a weaker back wall where no delamination hides them.
+    back = gate(scans, 4.2e-6, 5.3e-6, sample_rate_hz=FS, trigger_s=fw.time_of_flight_s)
+    strut_only = on_strut & (structure.defect_kind == 0)
+    if strut_only.any():
+        assert np.max(back.amplitude[strut_only]) < 0.5 * np.median(back.amplitude[clear])
     found = np.nan_to_num(depth, nan=0.007) < 0.007 - 0.5e-3
     truth = structure.defect_kind != 0
     assert np.mean(found == truth) >= 0.95
