@@ -64,7 +64,7 @@ def path_free(
     states = np.concatenate(
         [interpolate(P[i], P[i + 1], resolution_rad) for i in range(P.shape[0] - 1)]
     )
-    return bool(np.all(checker.free(states, **kwargs)))  # type: ignore[arg-type]
+    return bool(np.all(checker.free(states, **kwargs)))
 
 
 def shortcut(

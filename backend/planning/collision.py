@@ -18,6 +18,7 @@ points within ``patch_radius_m`` of the waypoint the probe touches.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -275,7 +276,9 @@ class CollisionChecker:
         lens = np.fromiter((len(x) for x in nbrs), dtype=np.int64, count=len(nbrs))
         if lens.sum() == 0:
             return
-        flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in nbrs if x])
+        flat = np.fromiter(
+            itertools.chain.from_iterable(nbrs), dtype=np.int64, count=int(lens.sum())
+        )
         pair = np.repeat(np.arange(ci.size), lens)
         owner = m.prim[spheres]
         d = self._prim_distance(T, ci, owner, pair, self.exact_points[flat])

@@ -1,0 +1,52 @@
+"""Locating the part: DBSCAN closest cluster, SSIM change regions (SPEC §5.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from backend.perception.cloud import backproject
+from backend.perception.errors import LocateError
+from backend.perception.locate import locate_large, locate_small
+from tests.perception.synthetic import HullScene, render
+
+
+def test_large_part_is_the_closest_cluster() -> None:
+    s = HullScene()
+    c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
+    depth = c.depth_m.copy()
+    depth[20:30, 20:30] = 0.45  # a reflection floating in front of the part: too small
+    depth[250:360, 500:640] = 2.5  # something large behind the part: farther
+    part = c.part_hit.copy()
+    part[20:30, 20:30] = part[250:360, 500:640] = False
+    cloud = backproject(depth, c.K, c.T_base_camera)
+    res = locate_large(cloud)
+    truth = cloud.in_mask(part)
+    iou = (res.mask & truth).sum() / (res.mask | truth).sum()
+    assert iou > 0.97
+    assert (res.cluster_sizes >= 500).sum() >= 2  # part and the far object
+
+
+def test_small_part_by_ssim() -> None:
+    rng = np.random.default_rng(0)
+    H, W = 240, 320
+    K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
+    # empty cell: a textured wall 2 m away; the part: a 60 x 80 px box 1 m away, other texture
+    tex = (rng.random((H // 8, W // 8)) * 255).astype(np.uint8)
+    empty = np.repeat(np.repeat(tex, 8, 0), 8, 1)
+    empty = np.stack([empty] * 3, -1)
+    rgb = empty.copy()
+    part_tex = (rng.random((8, 10)) * 255).astype(np.uint8)
+    rgb[100:164, 120:200] = np.repeat(np.repeat(part_tex, 8, 0), 8, 1)[..., None]
+    depth = np.full((H, W), 2.0, np.float32)
+    depth[100:164, 120:200] = 1.0
+    depth[10:14, 10:14] = 0.6  # a stray reflection, unchanged in the image
+    cloud = backproject(depth, K, np.eye(4))
+    res = locate_small(cloud, rgb, empty, pick="largest", min_cluster_points=100)
+    truth = np.zeros((H, W), bool)
+    truth[100:164, 120:200] = True
+    tmask = cloud.in_mask(truth)
+    iou = (res.mask & tmask).sum() / (res.mask | tmask).sum()
+    assert iou > 0.9
+    with pytest.raises(LocateError, match="SSIM change map is empty"):
+        locate_small(cloud, empty, empty)
