@@ -61,6 +61,8 @@ class OperatorApp:
         self.busy = False
 
         server.scene.set_up_direction("+z")
+        server.initial_camera.position = (-1.6, -2.4, 1.9)
+        server.initial_camera.look_at = (0.5, 0.3, 0.3)
         server.gui.configure_theme(control_width="large", dark_mode=False)
         server.scene.add_grid("/grid", width=6.0, height=6.0, cell_size=0.25, plane="xy")
         urdf = load_urdf()
@@ -80,7 +82,7 @@ class OperatorApp:
             self.scene_dd = gui.add_dropdown("Scene", options=("hull_section",))
             self.station_dd = gui.add_dropdown("Station", options=("0",))
             self.part_qr = gui.add_text("Part QR", initial_value="")
-            self.stride = gui.add_slider("Cloud stride", min=1, max=8, step=1, initial_value=1)
+            self.stride = gui.add_slider("Cloud stride", min=1, max=8, step=1, initial_value=2)
             self.capture_btn = gui.add_button("Capture", icon=viser.Icon.CAMERA)
         with gui.add_folder("2 · Region"):
             self.draw_cb = gui.add_checkbox("Draw on image", initial_value=False)
@@ -230,8 +232,13 @@ class OperatorApp:
         points, colours = geo.display_cloud(
             cap.depth_m, cap.rgb, K, cap.T_base_camera, stride=int(self.stride.value)
         )
-        self.server.scene.add_point_cloud(
-            "/capture/cloud", points, colours, point_size=0.002, precision="float32"
+        self.cloud_handle = self.server.scene.add_point_cloud(
+            "/capture/cloud",
+            points,
+            colours,
+            point_size=0.002,
+            precision="float32",
+            visible=not self.draw_cb.value,
         )
         self.board_handle = self.server.scene.add_image(
             "/capture/board",
@@ -240,6 +247,8 @@ class OperatorApp:
             board.height_m,
             format="jpeg",
             jpeg_quality=85,
+            cast_shadow=False,
+            receive_shadow=False,
             visible=bool(self.draw_cb.value),
             wxyz=board.wxyz,
             position=board.position,
@@ -258,6 +267,8 @@ class OperatorApp:
                 self.set_status("take a capture first", error=True)
             return
         self.board_handle.visible = on
+        # The board hides the cloud from the capture viewpoint; not drawing it keeps clicks fast.
+        self.cloud_handle.visible = not on
         if on:
             self._snap_cameras()
             self.set_status("click the region's corners on the image, then **Close polygon**")
@@ -287,7 +298,7 @@ class OperatorApp:
             return
         with self._lock:
             roi.add_vertex(float(uv[0]), float(uv[1]))
-        self._refresh_roi()
+        self._refresh_roi(mask_changed=False)
 
     def _edit_roi(self, edit: Callable[[RoiEditor], Any]) -> None:
         roi = self.roi
@@ -304,8 +315,8 @@ class OperatorApp:
         if roi.polygons and not roi.current:
             self.set_status("region ready: set the raster options and press **Plan**")
 
-    def _refresh_roi(self) -> None:
-        """Redraw polygons on the board and the masked preview image."""
+    def _refresh_roi(self, *, mask_changed: bool = True) -> None:
+        """Redraw polygons on the board and, when the selection changed, the masked images."""
         roi, board, cap = self.roi, self.board, self.capture
         if roi is None or board is None or cap is None:
             return
@@ -329,10 +340,10 @@ class OperatorApp:
                 scene.add_line_segments(
                     "/roi/open", polyline_segments(pts), (255, 220, 0), thickness=0.0006
                 )
-        mask = roi.mask()
-        img = geo.overlay_mask(cap.rgb, mask, (40, 220, 90))
-        self.preview.image = img[::4, ::4]
-        self.board_handle.image = img
+        if mask_changed:
+            img = geo.overlay_mask(cap.rgb, roi.mask(), (40, 220, 90))
+            self.preview.image = img[::4, ::4]
+            self.board_handle.image = img
         self.roi_md.content = roi.summary()
 
 

@@ -19,9 +19,9 @@ F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 U8 = NDArray[np.uint8]
 
-# Board local frame (viser image): x right, y up, z toward the viewer. In the optical
-# camera frame (x right, y down, z forward) that is a half turn about x.
-R_CAMERA_BOARD = np.diag([1.0, -1.0, -1.0])
+# viser draws an image in its local xy plane the OpenCV way (x right, y down, seen looking
+# along +z), so the board's axes are the optical camera frame's.
+R_CAMERA_BOARD = np.eye(3)
 
 
 @dataclass(frozen=True)

@@ -112,28 +112,32 @@ class PickInfo:
 
 @dataclass
 class TwinView:
-    """A reconstructed twin: mesh plus per-vertex NDT layers.
+    """A reconstructed twin (docs/scan-format.md ``twin.ply``) with its NDT layers.
 
     Attributes:
         mesh: Triangle mesh in the base frame [m].
         values: Layer name → (V,) per-vertex values; NaN where the layer has no data.
         units: Layer name → unit label.
-        scanned: (V,) True for vertices covered by the scan.
-        ascans: Optional (V, S) A-scan per vertex and its time axis (S,) [s].
+        scanned: (V,) True for vertices within half the probe face of the contact path.
+        ascans: A-scans ``(p_base (M, 3) probe positions, t (S,) [s], samples (M, S))``.
     """
 
     mesh: trimesh.Trimesh
     values: dict[str, F64]
     units: dict[str, str] = field(default_factory=dict)
     scanned: NDArray[np.bool_] | None = None
-    ascans: tuple[F64, F64] | None = None
+    ascans: tuple[F64, F64, F64] | None = None
 
     @property
     def layers(self) -> tuple[str, ...]:
         return tuple(self.values)
 
     def colours(self, layer: str, *, show_unscanned: bool) -> tuple[U8, tuple[float, float]]:
-        """Vertex colours (V, 3) of ``layer`` and the (lo, hi) range of its colour bar."""
+        """Vertex colours (V, 3) of ``layer`` and the (lo, hi) range of its colour bar.
+
+        The range is the 1st–99th percentile of the layer's finite values, as in the
+        C-scan PNGs, so one outlier does not wash out the map.
+        """
         n = len(self.mesh.vertices)
         if layer not in self.values:
             out = np.full((n, 3), 180, dtype=np.uint8)
@@ -141,7 +145,11 @@ class TwinView:
         else:
             v = self.values[layer]
             finite = v[np.isfinite(v)]
-            lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            lo, hi = (
+                (float(np.percentile(finite, 1)), float(np.percentile(finite, 99)))
+                if finite.size
+                else (0.0, 1.0)
+            )
             out = geo.colormap(v, lo, hi)
         if show_unscanned and self.scanned is not None:
             out[~self.scanned] = UNSCANNED_RGB
@@ -168,52 +176,55 @@ class TwinView:
         if self.scanned is not None and not self.scanned[vi]:
             lines.append("- **not scanned**")
         ascan = None
-        if self.ascans is not None:
-            t, a = self.ascans
-            ascan = (t * 1e6, a[vi])
+        if self.ascans is not None and len(self.ascans[0]):
+            pos, t, samples = self.ascans
+            j = int(np.argmin(np.linalg.norm(pos - p, axis=1)))
+            lines.append(f"- A-scan {j}, fired {1e3 * np.linalg.norm(pos[j] - p):.1f} mm away")
+            ascan = (t * 1e6, samples[j])
         return PickInfo("\n".join(lines), ascan)
 
 
-def twin_from_npz(mesh_bytes: bytes, layers_npz: bytes | None) -> TwinView:
-    """A twin from a mesh file (PLY/GLB/STL bytes) and an ``.npz`` of per-vertex layers.
+LAYER_UNITS = {"amplitude": "", "backwall": "", "tof": "s", "offset": "m", "friction": "μ"}
 
-    The npz holds one (V,) array per layer, optionally ``scanned`` (V,) bool and
-    ``ascan`` (V, S) with ``ascan_t`` (S,) [s]; ``units`` is a JSON string of labels.
-    """
-    loaded = trimesh.load(io.BytesIO(mesh_bytes), file_type=_sniff(mesh_bytes), force="mesh")
-    if not isinstance(loaded, trimesh.Trimesh):
-        raise ViewerError(f"the twin mesh is a {type(loaded).__name__}, not a triangle mesh")
-    mesh = loaded
+
+def twin_from_ply(ply_bytes: bytes, ascans_npz: bytes | None = None) -> TwinView:
+    """A twin from ``twin.ply`` (layers as vertex properties) and optionally ``ascans.npz``."""
+    mesh = trimesh.load(io.BytesIO(ply_bytes), file_type="ply", process=False, force="mesh")
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ViewerError(f"twin.ply holds a {type(mesh).__name__}, not a triangle mesh")
+    attrs: dict[str, Any] = dict(getattr(mesh, "vertex_attributes", {}) or {})
+    raw = mesh.metadata.get("_ply_raw", {}).get("vertex", {}).get("data")
+    if raw is not None and getattr(raw, "dtype", None) is not None and raw.dtype.names:
+        for name in raw.dtype.names:
+            attrs.setdefault(name, raw[name])
+    n = len(mesh.vertices)
+    skip = {"x", "y", "z", "red", "green", "blue", "alpha", "nx", "ny", "nz", "color"}
     values: dict[str, F64] = {}
-    units: dict[str, str] = {}
     scanned = None
+    for k, v in attrs.items():
+        a = np.asarray(v)
+        if k in skip or a.shape[:1] != (n,) or a.ndim != 1:
+            continue
+        if k == "scanned":
+            scanned = a.astype(np.float64) > 0.5
+        else:
+            values[k] = a.astype(np.float64)
     ascans = None
-    if layers_npz:
-        with np.load(io.BytesIO(layers_npz), allow_pickle=False) as z:
-            for k in z.files:
-                if k == "scanned":
-                    scanned = z[k].astype(bool)
-                elif k == "units":
-                    units = json.loads(str(z[k]))
-                elif k not in ("ascan", "ascan_t"):
-                    values[k] = z[k].astype(np.float64)
-            if "ascan" in z.files and "ascan_t" in z.files:
-                ascans = (z["ascan_t"].astype(np.float64), z["ascan"].astype(np.float64))
+    if ascans_npz:
+        with np.load(io.BytesIO(ascans_npz), allow_pickle=False) as z:
+            samples = z["samples"].astype(np.float64)
+            pos = z["T_base_tcp"][:, :3, 3].astype(np.float64)
+            t = np.arange(samples.shape[1]) / float(z["sample_rate_hz"])
+        ascans = (pos, t, samples)
+    units = {k: LAYER_UNITS.get(k, "") for k in values}
     return TwinView(mesh, values, units, scanned, ascans)
 
 
-def _sniff(data: bytes) -> str:
-    if data.startswith(b"ply"):
-        return "ply"
-    if data.startswith(b"glTF"):
-        return "glb"
-    return "stl"
-
-
 def fetch_twin(api: ApiClient, result: dict[str, Any]) -> TwinView | None:
-    """The twin a scan (or reconstruction) job produced, or None if its result has none."""
-    mesh = result.get("twin_mesh_digest") or result.get("mesh_digest")
-    if not mesh:
+    """The twin of a ``scan`` job's result (``artifacts["twin.ply"]``), None if it made none."""
+    files = result.get("artifacts") or {}
+    ply = files.get("twin.ply")
+    if not ply:
         return None
-    layers = result.get("twin_layers_digest") or result.get("layers_digest")
-    return twin_from_npz(api.artifact(str(mesh)), api.artifact(str(layers)) if layers else None)
+    asc = files.get("ascans.npz")
+    return twin_from_ply(api.artifact(str(ply)), api.artifact(str(asc)) if asc else None)

@@ -99,6 +99,8 @@ def show_world(server: viser.ViserServer, scene_name: str, station: int) -> dict
         faces=np.asarray(part.faces, dtype=np.uint32),
         color=PART_COLOUR,
         side="double",
+        cast_shadow=False,
+        receive_shadow=False,
     )
     names = []
     for i, o in enumerate(world.obstacles):
@@ -109,6 +111,8 @@ def show_world(server: viser.ViserServer, scene_name: str, station: int) -> dict
             faces=np.asarray(o.mesh.faces, dtype=np.uint32),
             color=OBSTACLE_COLOUR,
             opacity=0.35 if o.name == "floor" else 1.0,
+            cast_shadow=False,
+            receive_shadow=False,
         )
         names.append(o.name)
     return {"part_faces": len(part.faces), "obstacles": names}

@@ -25,6 +25,9 @@ if TYPE_CHECKING:
 STATE_HZ = 30.0
 """Most robot updates per second sent to the browser (the scan publishes at >= 20 Hz)."""
 
+CONTACT_FORCE_N = 5.0
+"""Pressing force above which a robot state counts as in contact (docs/scan-format.md) [N]."""
+
 START_STRATEGIES = ("longest", "closest", "shortest")
 """Alg. 3 start choice: longest collision-free chain, closest to now, least joint travel."""
 
@@ -55,7 +58,9 @@ class WorkflowPanels:
             self.cancel_btn = gui.add_button("Cancel scan", color="red")
             self.progress = gui.add_progress_bar(0.0)
             self.scan_md = gui.add_markdown("No scan yet.")
-        with gui.add_folder("5 · Twin"):
+        self._ascan_plot: Any = None
+        self._twin_folder = gui.add_folder("5 · Twin")
+        with self._twin_folder:
             self.layer = gui.add_dropdown("Layer", options=("none",))
             self.unscanned = gui.add_checkbox("Show un-scanned areas", initial_value=True)
             self.colorbar = gui.add_image(geo.colorbar_image(), label="colour bar")
@@ -103,10 +108,12 @@ class WorkflowPanels:
         return {
             "capture_id": app.capture_id,
             "roi": roi.to_json(),
-            "direction": self.direction.value,
-            "spacing_m": float(self.spacing.value) / 1000.0,
-            "step_m": float(self.step.value) / 1000.0,
-            "strategy": self.start.value,
+            "options": {
+                "direction": self.direction.value,
+                "spacing_m": float(self.spacing.value) / 1000.0,
+                "step_m": float(self.step.value) / 1000.0,
+                "strategy": self.start.value,
+            },
         }
 
     def _plan(self) -> None:
@@ -176,7 +183,16 @@ class WorkflowPanels:
     def scan_params(self) -> dict[str, Any]:
         if self.plan_id is None:
             raise ViewerError("plan first: the scan follows a plan")
-        return {"plan_id": self.plan_id, "speed_m_s": float(self.speed.value) / 1000.0}
+        app = self.app
+        params: dict[str, Any] = {
+            "scene": app.scene_dd.value,
+            "station": int(app.station_dd.value),
+            "plan": self.plan_id,
+            "speed": float(self.speed.value) / 1000.0,
+        }
+        if app.part_id:
+            params["part_id"] = app.part_id
+        return params
 
     def _scan(self) -> None:
         app = self.app
@@ -193,13 +209,22 @@ class WorkflowPanels:
         if outcome.state != "succeeded" or outcome.result is None:
             raise ViewerError(f"scan job {job_id} {outcome.state}: {outcome.error}")
         self.progress.value = 100.0  # type: ignore[misc]
-        self.scan_md.content = f"scan `{job_id}` done: {len(self._path)} contact samples."
+        summary = outcome.result.get("summary") or {}
+        self.scan_md.content = (
+            f"scan `{outcome.result.get('scan_id')}` done: {len(self._path)} contact samples, "
+            f"coverage {100 * float(summary.get('coverage_fraction') or 0):.0f} %, "
+            f"force {summary.get('force_mean_n') or 0:.1f} ± {summary.get('force_std_n') or 0:.1f} N."
+        )
         app.set_status(f"scan `{job_id}` succeeded; inspect the twin below.")
         self.twin = fetch_twin(app.api, outcome.result)
         if self.twin is not None:
             self.layer.options = ("none", *self.twin.layers)
             self.layer.value = self.twin.layers[0] if self.twin.layers else "none"  # type: ignore[misc]
             self._show_layer()
+            self.pick_md.content = (
+                f"Twin: {len(self.twin.mesh.faces)} triangles; un-scanned areas magenta. "
+                "Click the twin for the values and the A-scan there."
+            )
 
     def _on_scan_event(self, ev: dict[str, Any]) -> None:
         kind = ev.get("type")
@@ -212,8 +237,10 @@ class WorkflowPanels:
             q = data.get("q")
             if q is None:
                 return
-            if data.get("contact", True):
-                self._path.append(tcp_positions(np.asarray(q, dtype=float))[0])
+            if float(data.get("force_n", 0.0)) > CONTACT_FORCE_N:
+                T = data.get("T_base_tcp")
+                tcp = np.asarray(T)[:3, 3] if T is not None else tcp_positions(q)[0]
+                self._path.append(np.asarray(tcp, dtype=np.float64))
             now = time.monotonic()
             if now - self._last_draw >= 1.0 / STATE_HZ:
                 self._last_draw = now
@@ -257,9 +284,12 @@ class WorkflowPanels:
         self.pick_md.content = info.markdown if info is not None else "missed the twin"
         if info is not None and info.ascan is not None:
             t, a = info.ascan
-            self.app.server.gui.add_uplot(
-                data=(t, a),
-                series=({"label": "t [µs]"}, {"label": "A-scan", "stroke": "blue"}),
-                title="A-scan",
-                aspect=2.0,
-            )
+            if self._ascan_plot is not None:
+                self._ascan_plot.remove()
+            with self._twin_folder:
+                self._ascan_plot = self.app.server.gui.add_uplot(
+                    data=(t, a),
+                    series=({"label": "t [µs]"}, {"label": "A-scan", "stroke": "blue"}),
+                    title="A-scan at the click",
+                    aspect=2.0,
+                )

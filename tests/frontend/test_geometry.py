@@ -31,9 +31,13 @@ def test_board_covers_the_field_of_view() -> None:
     b = geo.image_board(K, _camera(), W, H, depth_m=0.25)
     assert b.width_m == pytest.approx(W / K[0, 0] * 0.25, rel=1e-12)
     assert b.height_m == pytest.approx(H / K[1, 1] * 0.25, rel=1e-12)
-    # The board's local +z points back at the camera centre.
-    to_cam = b.T_base_camera[:3, 3] - b.position
-    assert np.dot(b.T_base_board[:3, 2], to_cam) > 0
+    # viser shows images OpenCV-style: the board's axes are the camera's, centred on the axis.
+    np.testing.assert_allclose(b.T_base_board[:3, :3], b.T_base_camera[:3, :3])
+    off = np.linalg.inv(b.T_base_camera) @ np.r_[b.position, 1.0]
+    np.testing.assert_allclose(
+        off[:3],
+        [(W / 2 - 0.5 - K[0, 2]) / K[0, 0] * 0.25, (H / 2 - 0.5 - K[1, 2]) / K[1, 1] * 0.25, 0.25],
+    )
 
 
 @settings(max_examples=60, deadline=None)

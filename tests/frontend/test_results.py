@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import json
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from frontend.viewer._results import (
     UNSCANNED_RGB,
     plan_from_document,
     tcp_positions,
-    twin_from_npz,
+    twin_from_ply,
 )
 
 
@@ -51,38 +50,47 @@ def test_tcp_positions_match_fk_and_tool() -> None:
 
 
 def _twin_files() -> tuple[bytes, bytes]:
+    """A twin written the way backend.reconstruction.Twin.export does, plus A-scans."""
     mesh = trimesh.creation.box(extents=[0.4, 0.4, 0.02])
     v = mesh.vertices
     amp = v[:, 0] * 10.0
     amp[0] = np.nan
-    scanned = v[:, 0] > -0.1
+    m = mesh.copy()
+    for k, val in {
+        "amplitude": amp,
+        "friction": np.full(len(v), 0.2),
+        "scanned": (v[:, 0] > -0.1).astype(float),
+    }.items():
+        m.vertex_attributes[k] = np.asarray(val, dtype=np.float32)
+    ply = bytes(m.export(file_type="ply", include_attributes=True))
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[:, :3, 3] = [[0.15, 0.1, 0.01], [-0.15, 0.1, 0.01], [0.0, -0.15, 0.01]]
+    samples = np.stack([np.full(50, float(i)) for i in range(3)]).astype(np.float32)
     buf = io.BytesIO()
-    t = np.linspace(0, 20e-6, 50)
-    np.savez(
-        buf,
-        amplitude=amp,
-        friction=np.full(len(v), 0.2),
-        scanned=scanned,
-        ascan=np.tile(np.sin(t * 1e6), (len(v), 1)),
-        ascan_t=t,
-        units=np.array(json.dumps({"amplitude": "dB", "friction": "μ"})),
-    )
-    return mesh.export(file_type="ply"), buf.getvalue()
+    np.savez(buf, samples=samples, T_base_tcp=T, sample_rate_hz=np.float64(50e6))
+    return ply, buf.getvalue()
 
 
 def test_twin_layers_colours_and_pick() -> None:
-    mesh_bytes, layers = _twin_files()
-    twin = twin_from_npz(mesh_bytes, layers)
+    ply, ascans = _twin_files()
+    twin = twin_from_ply(ply, ascans)
     assert set(twin.layers) == {"amplitude", "friction"}
+    assert twin.scanned is not None and twin.scanned.sum() == 4  # the +x face corners
     colours, (lo, hi) = twin.colours("amplitude", show_unscanned=False)
-    assert (lo, hi) == pytest.approx((-2.0, 2.0))
-    assert tuple(colours[0]) == (128, 128, 128)  # NaN
+    finite = twin.values["amplitude"][np.isfinite(twin.values["amplitude"])]
+    assert (lo, hi) == pytest.approx((np.percentile(finite, 1), np.percentile(finite, 99)))
+    assert np.isnan(twin.values["amplitude"][0]) and tuple(colours[0]) == (128, 128, 128)
     with_gaps, _ = twin.colours("amplitude", show_unscanned=True)
-    assert twin.scanned is not None
     assert np.all(with_gaps[~twin.scanned] == UNSCANNED_RGB)
     assert not np.any(np.all(with_gaps[twin.scanned] == UNSCANNED_RGB, axis=1))
-    # A ray straight down onto the +x half hits the top face at z = 0.01.
+    # A ray straight down onto the top face at (0.15, 0.1) hits z = 0.01; the nearest
+    # A-scan was fired there (index 0, samples all 0), 50 samples at 50 MHz → 0.98 µs.
     info = twin.pick(np.array([0.15, 0.1, 1.0]), np.array([0.0, 0.0, -1.0]))
     assert info is not None and "0.010" in info.markdown and "friction: 0.2" in info.markdown
-    assert info.ascan is not None and info.ascan[0][-1] == pytest.approx(20.0)
+    assert "A-scan 0, fired 0.0 mm away" in info.markdown
+    assert info.ascan is not None
+    assert info.ascan[0][-1] == pytest.approx(49 / 50e6 * 1e6)
+    assert np.all(info.ascan[1] == 0.0)
+    far = twin.pick(np.array([0.0, -0.15, 1.0]), np.array([0.0, 0.0, -1.0]))
+    assert far is not None and far.ascan is not None and np.all(far.ascan[1] == 2.0)
     assert twin.pick(np.array([2.0, 2.0, 1.0]), np.array([0.0, 0.0, -1.0])) is None
