@@ -9,13 +9,14 @@ even box on box). With frictionless contacts (condim 1) the same slide holds 50 
 
     f_t,i = -μ(p_i) · f_n,i · v_t,i / sqrt(|v_t,i|² + ε²)
 
-at each contact i, using the normal forces of the previous physics step (1 ms lag) and the
-probe's current slip velocity. The arm is kinematic, so friction cannot destabilise it;
+at each contact i, using the normal forces of the last physics step of a control period and
+the probe's slip velocity then; it is applied over the next control period. The arm is kinematic, so friction cannot destabilise it;
 it shows up in the wrench, which is what the friction map (SPEC §5.7) reads.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -59,13 +60,14 @@ class ContactState:
     collisions: tuple[str, ...]
 
 
-def _cross(a: F64, b: F64) -> F64:
-    """Cross products (N, 3) of broadcastable (.., 3) arrays; np.cross is ~10x slower here."""
-    return a[..., [1, 2, 0]] * b[..., [2, 0, 1]] - a[..., [2, 0, 1]] * b[..., [1, 2, 0]]
-
-
 class ContactSolver:
     """Collects probe contacts after a control period and sets the friction for the next.
+
+    One vectorised read of MuJoCo's contact arrays per control period: contact points and
+    normals go into a preallocated buffer ``B = [p | n | 1]`` (K, 7) and one product
+    ``(f·B)ᵀ B`` gives every sum needed (total force, centre of pressure, normal force
+    vector, moment of the normal forces); friction and the tcp wrench are then a few
+    3-vector operations and the :class:`ContactState` is only assembled when asked for.
 
     Args:
         model: Compiled model.
@@ -91,20 +93,70 @@ class ContactSolver:
         self.model = model
         self.data = data
         self.probe_body_id = probe_body_id
-        self._is_proxy = np.zeros(model.ngeom, dtype=bool)
-        self._is_proxy[proxy_geom_ids] = True
-        self._is_env = np.zeros(model.ngeom, dtype=bool)
-        self._is_env[env_geom_ids] = True
+        is_proxy = np.zeros(model.ngeom, dtype=bool)
+        is_proxy[proxy_geom_ids] = True
+        is_env = np.zeros(model.ngeom, dtype=bool)
+        is_env[env_geom_ids] = True
+        # Pair code of (geom1, geom2): 1 probe contact with the proxy as geom1 (the frame
+        # normal points from the proxy into the part), 2 with the proxy as geom2, 3 any other
+        # geom against the environment (a collision), 0 neither.
+        code = np.zeros((model.ngeom, model.ngeom), dtype=np.int8)
+        code[np.ix_(is_proxy, is_env)] = 1
+        code[np.ix_(is_env, is_proxy)] = 2
+        other = ~is_proxy & ~is_env
+        code[np.ix_(other, is_env)] = 3
+        code[np.ix_(is_env, other)] = 3
+        self._code = code
+        self._is_env = is_env
+        ids = np.sort(np.asarray(proxy_geom_ids))
+        # Proxies are one contiguous id range (they are added together): a cheap test.
+        self._proxy_range = (
+            (int(ids[0]), int(ids[-1]))
+            if np.array_equal(ids, np.arange(ids[0], ids[-1] + 1))
+            else None
+        )
         self.friction = friction
-        self.slip_eps = slip_eps_m_s
-        self._jacp = np.zeros((3, model.nv))
-        self._jacr = np.zeros((3, model.nv))
+        self._mu_fn: Callable[[F64], F64] | None = friction if callable(friction) else None
+        self._mu = 0.0 if callable(friction) else float(friction)
+        self.slip_eps = float(slip_eps_m_s)
+        self._root = int(model.body_rootid[probe_body_id])
+        self._buf = np.ones((0, 7))
+        self._dist = np.zeros(0)
         self.clear()
 
     def clear(self) -> None:
         """Forget the contacts (after a reset)."""
-        self.collision_geoms: tuple[int, ...] = ()
         self._set_empty()
+
+    def _set_empty(self) -> None:
+        self.collision_geoms: tuple[int, ...] = ()
+        self._k = 0
+        self.fn: F64 = np.zeros(0)
+        self.normal_force_n = 0.0
+        self._w_fric: F64 = np.zeros(0)
+        self._vhat = (0.0, 0.0, 0.0)
+        self.data.xfrc_applied[self.probe_body_id] = 0.0
+
+    def _rows(self, k: int) -> F64:
+        if len(self._buf) < k:
+            self._buf = np.ones((max(k, 2 * len(self._buf), 64), 7))
+            self._dist = np.zeros(len(self._buf))
+        return self._buf[:k]
+
+    @property
+    def points(self) -> F64:
+        """Contact points (K, 3) of the last step [m] (base frame)."""
+        return self._buf[: self._k, :3].copy()
+
+    @property
+    def normals(self) -> F64:
+        """Contact normals (K, 3), out of the part toward the probe."""
+        return -self._buf[: self._k, 3:6]
+
+    @property
+    def dist(self) -> F64:
+        """Signed contact distances (K,) [m] (< 0: penetration)."""
+        return self._dist[: self._k].copy()
 
     def collect(self) -> None:
         """Read the probe's contacts and normal forces of the step just taken.
@@ -113,77 +165,143 @@ class ContactSolver:
         """
         d = self.data
         n = d.ncon
-        self.collision_geoms = ()
         if n == 0:
             self._set_empty()
             return
         c = d.contact
         g = c.geom
-        isp = self._is_proxy[g]
-        ise = self._is_env[g]
-        probe = (isp[:, 0] & ise[:, 1]) | (isp[:, 1] & ise[:, 0])
-        other = (ise[:, 0] ^ ise[:, 1]) & ~probe
-        if other.any():
-            robot_side = np.where(ise[other, 0], g[other, 1], g[other, 0])
-            self.collision_geoms = tuple(sorted(set(robot_side.tolist())))
-        idx = np.flatnonzero(probe)
-        if len(idx) == 0:
-            self._set_empty()
+        g1 = g[:, 0]
+        pr = self._proxy_range
+        if pr is not None and pr[0] <= g1.min() and g1.max() <= pr[1]:
+            # The usual case: only the face touches, each proxy as geom1 (sphere < box/mesh).
+            self.collision_geoms = ()
+            B = self._rows(n)
+            B[:, :3] = c.pos
+            B[:, 3:6] = c.frame[:, :3]
+            self._dist[:n] = c.dist
+            addr = c.efc_address
+            fn = d.efc_force[:n] if addr[0] == 0 and addr[-1] == n - 1 else d.efc_force[addr]
+        else:
+            code = self._code[g1, g[:, 1]]
+            coll = code == 3
+            if coll.any():
+                gc = g[coll]
+                robot_side = np.where(self._is_env[gc[:, 0]], gc[:, 1], gc[:, 0])
+                collisions = tuple(sorted(set(robot_side.tolist())))
+            else:
+                collisions = ()
+            idx = np.flatnonzero((code == 1) | (code == 2))
+            if len(idx) == 0:
+                self._set_empty()
+                self.collision_geoms = collisions
+                return
+            self.collision_geoms = collisions
+            n = len(idx)
+            B = self._rows(n)
+            B[:, :3] = c.pos[idx]
+            # Into the part: the frame normal when the proxy is geom1, its opposite otherwise.
+            B[:, 3:6] = c.frame[idx, :3] * np.where(code[idx] == 2, -1.0, 1.0)[:, None]
+            self._dist[:n] = c.dist[idx]
+            fn = d.efc_force[c.efc_address[idx]]
+        self._k = n
+        self.fn = fn = np.maximum(fn, 0.0)
+        # M[6] = (Σf·p, Σf·m, Σf), M[3:6, :3] = Σ f m pᵀ, with m = -n the normal into the part.
+        M = (B * fn[:, None]).T @ B
+        self._M = M
+        self.normal_force_n = total = float(M[6, 6])
+        if total <= 0.0:
+            self._w_fric = np.zeros(0)
+            self._vhat = (0.0, 0.0, 0.0)
+            d.xfrc_applied[self.probe_body_id] = 0.0
             return
-        # The frame's first row points from geom1 to geom2; the force on geom2 is +f_n·n.
-        sign = np.where(isp[idx, 1], 1.0, -1.0)
-        self.normals = c.frame[idx, :3] * sign[:, None]
-        self.points = c.pos[idx]
-        self.dist = c.dist[idx]
-        self.fn = np.maximum(d.efc_force[c.efc_address[idx]], 0.0)
-        self._update_friction()
+        self._update_friction(M[6].tolist(), total)
 
-    def _set_empty(self) -> None:
-        self.points = self.normals = self.f_friction = np.zeros((0, 3))
-        self.fn = self.dist = np.zeros(0)
-        self.data.xfrc_applied[self.probe_body_id] = 0.0
-
-    def _update_friction(self) -> None:
+    def _update_friction(self, sums: list[float], total: float) -> None:
         """Friction of the contacts just collected at the probe's current slip.
 
         The slip is that of the centre of pressure, tangential to the mean normal (the face
         is rigid, so contacts differ only by the spin ω × r, which is neglected: no
-        torsional friction). Stored per contact (for the wrench) and as one force/torque at
-        the probe's centre of mass in ``xfrc_applied``, held over the next control period.
+        torsional friction). Held as one force/torque at the probe's centre of mass in
+        ``xfrc_applied`` over the next control period; kept per contact for the wrench.
+
+        Args:
+            sums: (Σf·p (3), Σf·m (3), Σf) of the contacts just collected.
+            total: Σf [N].
         """
         d = self.data
-        fn, pts = self.fn, self.points
-        total = float(fn.sum())
-        if total <= 0.0:
-            self._set_empty()
-            return
-        cop = fn @ pts / total
-        n = fn @ self.normals
-        n /= np.sqrt(n @ n)
-        mujoco.mj_jac(self.model, d, self._jacp, None, cop, self.probe_body_id)
-        v = self._jacp @ d.qvel
-        vt = v - (v @ n) * n
-        vhat = vt / np.sqrt(vt @ vt + self.slip_eps**2)
-        mu = self.friction(pts) if callable(self.friction) else self.friction
-        w = -(mu * fn)
-        self.f_friction = w[:, None] * vhat
-        self.cop, self.n_mean = cop, n
-        F = vhat * w.sum()
-        xfrc = d.xfrc_applied[self.probe_body_id]
-        xfrc[:3] = F
+        fpx, fpy, fpz, nx, ny, nz, _ = sums
+        s = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx * s, ny * s, nz * s
+        cx, cy, cz = fpx / total, fpy / total, fpz / total
+        # Velocity of the probe body at the centre of pressure (com-based velocity).
+        wx, wy, wz, vx, vy, vz = d.cvel[self.probe_body_id].tolist()
+        ox, oy, oz = d.subtree_com[self._root].tolist()
+        rx, ry, rz = cx - ox, cy - oy, cz - oz
+        vx += wy * rz - wz * ry
+        vy += wz * rx - wx * rz
+        vz += wx * ry - wy * rx
+        vn = vx * nx + vy * ny + vz * nz
+        tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+        s = 1.0 / math.sqrt(tx * tx + ty * ty + tz * tz + self.slip_eps**2)
+        hx, hy, hz = tx * s, ty * s, tz * s
+        self._vhat = (hx, hy, hz)
+        if self._mu_fn is None:
+            mu = self._mu
+            W = -mu * total  # Σ w_i, w_i = -μ f_i
+            wpx, wpy, wpz = -mu * fpx, -mu * fpy, -mu * fpz  # Σ w_i p_i
+            self._w_fric = self.fn * -mu
+        else:
+            pts = self._buf[: self._k, :3]
+            w = -np.asarray(self._mu_fn(pts.copy()), dtype=np.float64) * self.fn
+            self._w_fric = w
+            W = float(w.sum())
+            wpx, wpy, wpz = (w @ pts).tolist()
+        self._W, self._wp = W, (wpx, wpy, wpz)
         # Torque about the body's centre of mass of the forces at the contacts.
-        arm = (w @ pts) - w.sum() * d.xipos[self.probe_body_id]
-        xfrc[3:] = _cross(arm, vhat)
+        bx, by, bz = d.xipos[self.probe_body_id].tolist()
+        ax, ay, az = wpx - W * bx, wpy - W * by, wpz - W * bz
+        d.xfrc_applied[self.probe_body_id] = (
+            W * hx,
+            W * hy,
+            W * hz,
+            ay * hz - az * hy,
+            az * hx - ax * hz,
+            ax * hy - ay * hx,
+        )
+
+    @property
+    def f_friction(self) -> F64:
+        """Friction force (K, 3) at each contact [N] (base frame)."""
+        return self._w_fric[:, None] * np.asarray(self._vhat)
+
+    def wrench_list(self, T_base_tcp: list[list[float]]) -> list[float]:
+        """:meth:`wrench_tcp` as 6 floats, from the tcp pose as nested lists (4 × 4)."""
+        if self.normal_force_n <= 0.0:
+            return [0.0] * 6
+        hx, hy, hz = self._vhat
+        W = self._W
+        wpx, wpy, wpz = self._wp
+        M = self._M
+        # Force on the probe: normal forces (-Σ f·m) plus friction.
+        Fx, Fy, Fz = -M[6, 3] + W * hx, -M[6, 4] + W * hy, -M[6, 5] + W * hz
+        # Σ p_i × (f_i n_i) from S = Σ f m pᵀ (n = -m): (S[1,2] - S[2,1], ...).
+        (_, s01, s02), (s10, _, s12), (s20, s21, _) = M[3:6, :3].tolist()
+        (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz), _ = T_base_tcp
+        tx = s12 - s21 + wpy * hz - wpz * hy - (py * Fz - pz * Fy)
+        ty = s20 - s02 + wpz * hx - wpx * hz - (pz * Fx - px * Fz)
+        tz = s01 - s10 + wpx * hy - wpy * hx - (px * Fy - py * Fx)
+        return [
+            r00 * Fx + r10 * Fy + r20 * Fz,
+            r01 * Fx + r11 * Fy + r21 * Fz,
+            r02 * Fx + r12 * Fy + r22 * Fz,
+            r00 * tx + r10 * ty + r20 * tz,
+            r01 * tx + r11 * ty + r21 * tz,
+            r02 * tx + r12 * ty + r22 * tz,
+        ]
 
     def wrench_tcp(self, T_base_tcp: F64) -> F64:
         """Wrench (6,) on the probe from the environment, about the tcp, in the tcp frame."""
-        if len(self.fn) == 0:
-            return np.zeros(6)
-        f = self.fn[:, None] * self.normals + self.f_friction
-        R, p = T_base_tcp[:3, :3], T_base_tcp[:3, 3]
-        F = f.sum(axis=0)
-        tau = _cross(self.points - p, f).sum(axis=0)
-        return np.concatenate([R.T @ F, R.T @ tau])
+        return np.array(self.wrench_list(T_base_tcp.tolist()))
 
     def state(self, T_base_tcp: F64, compression_m: float) -> ContactState:
         """Summary of the last step's contact (see :class:`ContactState`)."""
@@ -191,26 +309,27 @@ class ContactSolver:
             mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
             for g in self.collision_geoms
         )
-        total = float(self.fn.sum()) if len(self.fn) else 0.0
+        total = self.normal_force_n
+        points, forces = self.points, self.fn.copy()
         if total <= 0.0:
             nan = np.full(3, np.nan)
             return ContactState(
-                False, 0.0, 0.0, 0.0, nan, nan, self.points, self.fn, compression_m, np.nan, names
+                False, 0.0, 0.0, 0.0, nan, nan, points, forces, compression_m, np.nan, names
             )
-        cop = (self.points * self.fn[:, None]).sum(axis=0) / total
-        n = (self.normals * self.fn[:, None]).sum(axis=0)
-        n /= np.linalg.norm(n)
-        ff = self.f_friction.sum(axis=0) if len(self.f_friction) else np.zeros(3)
+        M = self._M
+        cop = M[6, :3] / total
+        n = -M[6, 3:6] / np.linalg.norm(M[6, 3:6])
+        ff = abs(self._W) * float(np.linalg.norm(self._vhat))
         tcp_offset = float(np.dot(T_base_tcp[:3, 3] - cop, T_base_tcp[:3, 2]))
         return ContactState(
             True,
             total,
-            float(np.linalg.norm(ff)),
+            ff,
             float(max(0.0, -self.dist.min())),
             cop,
             n,
-            self.points,
-            self.fn,
+            points,
+            forces,
             compression_m,
             tcp_offset,
             names,

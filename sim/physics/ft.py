@@ -17,6 +17,10 @@ if TYPE_CHECKING:
     from .world import PhysicsCell
 
 
+#: Readings' worth of noise drawn at a time.
+_BLOCK = 512
+
+
 class SimForceTorqueSensor:
     """Noisy contact wrench of a :class:`PhysicsCell`.
 
@@ -38,6 +42,8 @@ class SimForceTorqueSensor:
         self.cell = cell
         self.rng = np.random.default_rng(seed)
         self.sigma = np.array([sigma_force_n] * 3 + [sigma_torque_nm] * 3)
+        self._noise: list[list[float]] = []
+        self._next = 0
 
     def read_wrench(self, T_base_tcp: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Wrench (6,) (Fx, Fy, Fz, Tx, Ty, Tz) in the tcp frame [N, N·m].
@@ -45,5 +51,12 @@ class SimForceTorqueSensor:
         Args:
             T_base_tcp: Current tcp pose (4, 4) if the caller has it already.
         """
-        w = self.cell.contact_wrench_tcp(T_base_tcp)
-        return np.asarray(w + self.rng.normal(0.0, 1.0, 6) * self.sigma, dtype=np.float64)
+        T = self.cell.T_base_tcp() if T_base_tcp is None else T_base_tcp
+        w = self.cell.contacts.wrench_list(T.tolist())
+        if self._next == len(self._noise):
+            # Drawn in blocks: the same stream as six draws per reading, far cheaper.
+            self._noise = (self.rng.standard_normal((_BLOCK, 6)) * self.sigma).tolist()
+            self._next = 0
+        e = self._noise[self._next]
+        self._next += 1
+        return np.array([a + b for a, b in zip(w, e, strict=True)])

@@ -7,6 +7,7 @@ normal force with a PI law on the tool-z speed while optionally sliding along to
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,26 +110,29 @@ def press_and_slide(
     W = np.zeros((n, 6))
     fn = np.zeros(n)
     P = np.zeros((n, 3))
-    touched_at = np.nan
+    touched_at = math.nan
     integ = 0.0
+    contacts = robot.cell.contacts
     state = robot.state()
+    twist = np.zeros(6)
     for k in range(n):
         f = -float(state.wrench_tcp[2])
-        if np.isnan(touched_at):
+        if touched_at != touched_at:  # NaN: still approaching
             vz = approach_m_s
             if f > guard_n:
                 touched_at = state.t_s
         else:
             e = force_n - f
             integ += e * T
-            vz = float(np.clip(kp * e + ki * integ, -max_speed_m_s, max_speed_m_s))
-        sliding = not np.isnan(touched_at) and state.t_s - touched_at >= slide_after_s
+            vz = min(max(kp * e + ki * integ, -max_speed_m_s), max_speed_m_s)
+        sliding = touched_at == touched_at and state.t_s - touched_at >= slide_after_s
         vx = slide_m_s if sliding else 0.0
-        R = state.T_base_tcp[:3, :3]
-        robot.command_tcp_velocity(np.concatenate([R @ np.array([vx, 0.0, vz]), np.zeros(3)]))
+        Tt = state.T_base_tcp
+        twist[:3] = Tt[:3, 0] * vx + Tt[:3, 2] * vz  # R @ (vx, 0, vz)
+        robot.command_tcp_velocity(twist)
         state = robot.sync()
         t[k] = state.t_s
         W[k] = state.wrench_tcp
-        fn[k] = robot.cell.contacts.fn.sum()
+        fn[k] = contacts.normal_force_n
         P[k] = state.T_base_tcp[:3, 3]
     return PressLog(t, W, fn, P, float(touched_at))

@@ -8,10 +8,12 @@ periods (no wall clock), so a run is a pure function of its commands.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -44,6 +46,14 @@ class LimitFlags:
     def any(self) -> bool:
         """True when any limit was active."""
         return self.velocity or self.acceleration or self.position
+
+
+_FLAGS = {
+    (v, a, p): LimitFlags(v, a, p)
+    for v in (False, True)
+    for a in (False, True)
+    for p in (False, True)
+}
 
 
 def dls_joint_velocities(J: F64, twist: F64, damping: float) -> F64:
@@ -92,6 +102,27 @@ class SimRobot:
         self._period = float(control_period_s)
         self.robot = robot
         self.dls_damping = dls_damping
+        self._q_lo = robot.q_min.tolist()
+        self._q_hi = robot.q_max.tolist()
+        self._inv_vmax = (1.0 / robot.v_max).tolist()
+        self._inv_dv = (1.0 / (robot.a_max * self._period)).tolist()
+        # The tcp Jacobian straight into (6, nv) and BLAS on it needs the arm dofs first and
+        # the probe's slide outside the tcp's chain (its Jacobian column is then zero).
+        m = cell.model
+        chain: set[int] = set()
+        b = int(m.site_bodyid[cell.tcp_site_id])
+        while b > 0:
+            chain.update(range(m.body_dofadr[b], m.body_dofadr[b] + m.body_dofnum[b]))
+            b = int(m.body_parentid[b])
+        self._fast_dls = (
+            np.array_equal(cell.arm_dof_adr, np.arange(6)) and cell.probe_dof_adr not in chain
+        )
+        self._J = np.zeros((6, m.nv))
+        self._A = np.zeros((6, 6))
+        self._A_flat = self._A.reshape(-1)
+        self._lam2 = (dls_damping**2 * np.eye(6)).reshape(-1)
+        self._y = np.zeros(6)
+        self._qd_full = np.zeros(m.nv)
         self.ft = SimForceTorqueSensor(
             cell, seed=seed, sigma_force_n=ft_noise[0], sigma_torque_nm=ft_noise[1]
         )
@@ -100,6 +131,7 @@ class SimRobot:
         self._qd: F64 = np.zeros(6)
         self._mode: Mode = "hold"
         self._target: F64 = np.zeros(6)
+        self._target_list: list[float] = [0.0] * 6
         self._cycle = 0
         self.limit_flags = LimitFlags()
         self.limit_events = 0
@@ -122,6 +154,7 @@ class SimRobot:
     def command_joint_velocities(self, qd: NDArray[np.float64]) -> None:
         """Joint speeds (6,) [rad/s]."""
         self._mode, self._target = "velocity", self._vec(qd, "qd")
+        self._target_list = self._target.tolist()
 
     def command_tcp_velocity(self, twist_base: NDArray[np.float64]) -> None:
         """TCP twist (6,) (vx, vy, vz, wx, wy, wz) in the base frame [m/s, rad/s] (DLS)."""
@@ -134,20 +167,23 @@ class SimRobot:
     def sync(self) -> RobotState:
         """Advance one control period and return the new state."""
         T = self._period
-        qd_cmd = self._desired_velocity()
-        qd, flags = self._limit(qd_cmd)
+        qd, vel, acc = self._limit(self._desired_velocity())
         q0 = self._q
         q1 = q0 + qd * T
-        lo, hi = self.robot.q_min, self.robot.q_max
-        out = (q1 < lo) | (q1 > hi)
-        if np.any(out):
+        pos = False
+        if any(
+            x < lo or x > hi for x, lo, hi in zip(q1.tolist(), self._q_lo, self._q_hi, strict=True)
+        ):
+            lo, hi = self.robot.q_min, self.robot.q_max
+            out = (q1 < lo) | (q1 > hi)
             q1 = np.clip(q1, lo, hi)
             qd = np.where(out, (q1 - q0) / T, qd)
-            flags = LimitFlags(flags.velocity, flags.acceleration, True)
-        self.cell.advance(q0, qd, T)
+            self._qd_list = qd.tolist()
+            pos = True
+        self.cell.advance(q0, qd, T, q1)
         self._q, self._qd = q1, qd
-        self.limit_flags = flags
-        if flags.any:
+        self.limit_flags = _FLAGS[vel, acc, pos]
+        if vel or acc or pos:
             self.limit_events += 1
         self._cycle += 1
         self._state = self._make_state()
@@ -160,10 +196,11 @@ class SimRobot:
         """Put the arm at rest at ``q`` (6,) [rad], time zero, holding position."""
         self._q = self._vec(q, "q")
         self._qd = np.zeros(6)
+        self._qd_list = [0.0] * 6
         self._mode = "hold"
         self._target = self._q.copy()
         self._cycle = 0
-        self.limit_flags = LimitFlags()
+        self.limit_flags = _FLAGS[False, False, False]
         self.limit_events = 0
         self.cell.reset(self._q)
         self._state = self._make_state()
@@ -194,47 +231,62 @@ class SimRobot:
     # --- internals --------------------------------------------------------------------
     @staticmethod
     def _vec(v: ArrayLike, name: str) -> F64:
-        a = np.asarray(v, dtype=np.float64)
-        if a.shape != (6,) or not np.all(np.isfinite(a)):
+        a = np.array(v, dtype=np.float64)
+        if a.shape != (6,) or not math.isfinite(a.sum()):
             raise PhysicsError(f"{name} must be 6 finite numbers, got shape {a.shape}")
-        return a.copy()
+        return a
 
-    def _desired_velocity(self) -> F64:
-        if self._mode == "hold":
-            return np.zeros(6)
+    def _desired_velocity(self) -> list[float]:
         if self._mode == "velocity":
-            return self._target
-        if self._mode == "stop":
-            return np.zeros(6)
+            return self._target_list
         if self._mode == "tcp_velocity":
-            return dls_joint_velocities(self.cell.tcp_jacobian(), self._target, self.dls_damping)
-        # Position servo: the fastest speed that can still brake to rest at the target.
-        e = self._target - self._q
-        a = self.robot.a_max
-        v = np.sign(e) * np.minimum(np.abs(e) / self._period, np.sqrt(2.0 * a * np.abs(e)))
-        return np.asarray(v, dtype=np.float64)
+            return self._dls(self._target)
+        if self._mode == "position":
+            # The fastest speed that can still brake to rest at the target.
+            e = self._target - self._q
+            a = self.robot.a_max
+            v = np.sign(e) * np.minimum(np.abs(e) / self._period, np.sqrt(2.0 * a * np.abs(e)))
+            return list(v.tolist())
+        return [0.0] * 6  # hold, stop
 
-    def _limit(self, qd_cmd: F64) -> tuple[F64, LimitFlags]:
-        """Scale a command uniformly (keeps Cartesian direction) into the speed/accel limits."""
-        vmax, amax, T = self.robot.v_max, self.robot.a_max, self._period
-        qd = qd_cmd.copy()
-        s_v = float(np.min(vmax / np.maximum(np.abs(qd), 1e-300)))
-        vel = s_v < 1.0
+    def _dls(self, twist: F64) -> list[float]:
+        """:func:`dls_joint_velocities` at the tcp, with MuJoCo's BLAS on preallocated buffers."""
+        cell = self.cell
+        if not self._fast_dls:
+            return list(dls_joint_velocities(cell.tcp_jacobian(), twist, self.dls_damping).tolist())
+        J, A = self._J, self._A
+        mujoco.mj_jacSite(cell.model, cell.data, J[:3], J[3:], cell.tcp_site_id)
+        mujoco.mju_mulMatMatT(A, J, J)  # the probe's column is zero: = J_arm J_armᵀ
+        mujoco.mju_addTo(self._A_flat, self._lam2)
+        mujoco.mju_cholFactor(A, 0.0)
+        mujoco.mju_cholSolve(self._y, A, twist)
+        mujoco.mju_mulMatTVec(self._qd_full, J, self._y)
+        return self._qd_full.tolist()[:6]
+
+    def _limit(self, c: list[float]) -> tuple[F64, bool, bool]:
+        """Scale a command uniformly (keeps Cartesian direction) into the speed/accel limits.
+
+        Args:
+            c: Commanded joint speeds (6 floats) [rad/s].
+
+        Returns:
+            The limited joint speeds (6,) and whether the speed / acceleration limit acted.
+        """
+        r = max(abs(x) * k for x, k in zip(c, self._inv_vmax, strict=True))
+        vel = r > 1.0
         if vel:
-            qd *= s_v
-        dq = qd - self._qd
-        s_a = float(np.min(amax * T / np.maximum(np.abs(dq), 1e-300)))
-        acc = s_a < 1.0
+            c = [x / r for x in c]
+        prev = self._qd_list
+        dq = [x - p for x, p in zip(c, prev, strict=True)]
+        r = max(abs(x) * k for x, k in zip(dq, self._inv_dv, strict=True))
+        acc = r > 1.0
         if acc:
-            qd = self._qd + dq * s_a
-        return qd, LimitFlags(vel, acc, False)
+            c = [p + x / r for x, p in zip(dq, prev, strict=True)]
+        self._qd_list = c
+        return np.array(c), vel, acc
 
     def _make_state(self) -> RobotState:
         T = self.cell.T_base_tcp()
         return RobotState(
-            t_s=self._cycle * self._period,
-            q=self._q.copy(),
-            qd=self._qd.copy(),
-            T_base_tcp=T,
-            wrench_tcp=self.ft.read_wrench(T),
+            self._cycle * self._period, self._q.copy(), self._qd.copy(), T, self.ft.read_wrench(T)
         )

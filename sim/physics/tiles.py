@@ -13,6 +13,8 @@ Cells with a missing corner (holes, beyond the part) get no tile.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -30,37 +32,50 @@ PARKED = np.array([0.0, 0.0, -50.0])
 
 
 class TileGrid:
-    """Per-cell tile poses of a height field, in the base frame.
+    """Per-tile poses over a height field, in the base frame.
+
+    A tile covers ``stride × stride`` height-field cells and lies in the least-squares plane
+    through their ``(stride + 1)²`` samples (sag against the true surface ≈ κ·(stride·cell)²/8).
 
     Args:
         hf: The sampled height field.
+        stride: Height-field cells per tile side.
 
     Attributes:
-        centers: Box centres (nrow-1, ncol-1, 3) [m].
-        quats: Box orientations (nrow-1, ncol-1, 4) wxyz; box z = outward normal.
-        valid: (nrow-1, ncol-1) True where all four corners met the surface.
+        centers: Box centres (R, C, 3) [m], R = (nrow-1) // stride, C = (ncol-1) // stride.
+        quats: Box orientations (R, C, 4) wxyz; box z = outward normal.
+        valid: (R, C) True where every sample under the tile met the surface.
         half_extents: Box half sizes (3,) [m].
+        cell: Tile pitch (2,) along patch x, y [m].
     """
 
-    def __init__(self, hf: HeightField) -> None:
+    def __init__(self, hf: HeightField, stride: int = 1) -> None:
+        if stride < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
         h = hf.heights
         nrow, ncol = h.shape
         hx, hy = hf.half_size
-        self.cell = np.array([2 * hx / (ncol - 1), 2 * hy / (nrow - 1)])
+        base = np.array([2 * hx / (ncol - 1), 2 * hy / (nrow - 1)])
+        k = int(stride)
+        nr, nc = (nrow - 1) // k, (ncol - 1) // k
+        self.cell = base * k
         self.origin = np.array([-hx, -hy])
         self.T_base_patch = hf.T_base_patch
-        h00, h01, h10, h11 = h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]  # [row, col]
-        gx = 0.5 * ((h01 - h00) + (h11 - h10)) / self.cell[0]
-        gy = 0.5 * ((h10 - h00) + (h11 - h01)) / self.cell[1]
-        zc = 0.25 * (h00 + h01 + h10 + h11)
+        # Samples under each tile: (R, C, k+1, k+1) [row, col].
+        win = np.lib.stride_tricks.sliding_window_view(h, (k + 1, k + 1))[::k, ::k][:nr, :nc]
+        off = np.arange(k + 1) - 0.5 * k  # sample offsets from the tile centre [cells]
+        ssq = float(off @ off) * (k + 1)
+        gx = np.einsum("rcij,j->rc", win, off) / ssq / base[0]
+        gy = np.einsum("rcij,i->rc", win, off) / ssq / base[1]
+        zc = win.mean(axis=(2, 3))
         n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
         x = np.stack([np.ones_like(gx), np.zeros_like(gx), gx], axis=-1)
         x /= np.linalg.norm(x, axis=-1, keepdims=True)
         y = np.cross(n, x)
         R_patch = np.stack([x, y, n], axis=-1)  # columns = box axes in the patch frame
-        cols = self.origin[0] + (np.arange(ncol - 1) + 0.5) * self.cell[0]
-        rows = self.origin[1] + (np.arange(nrow - 1) + 0.5) * self.cell[1]
+        cols = self.origin[0] + (np.arange(nc) + 0.5) * self.cell[0]
+        rows = self.origin[1] + (np.arange(nr) + 0.5) * self.cell[1]
         X, Y = np.meshgrid(cols, rows)
         top = np.stack([X, Y, zc], axis=-1)
         center_patch = top - 0.5 * TILE_THICKNESS_M * n
@@ -69,8 +84,8 @@ class TileGrid:
             center_patch.shape
         )
         self.quats = quat_wxyz_from_matrix(R @ R_patch)
-        hit = hf.hit
-        self.valid = hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:]
+        hit = np.lib.stride_tricks.sliding_window_view(hf.hit, (k + 1, k + 1))[::k, ::k]
+        self.valid: NDArray[np.bool_] = np.asarray(hit[:nr, :nc].all(axis=(2, 3)))
         # Slightly oversized so tilted neighbours leave no gap at their seams.
         g = np.hypot(gx, gy)[self.valid]
         slope = float(np.sqrt(1.0 + g.max() ** 2)) if g.size else 1.0
@@ -78,12 +93,24 @@ class TileGrid:
             [0.51 * self.cell[0] * slope, 0.51 * self.cell[1] * slope, 0.5 * TILE_THICKNESS_M]
         )
         self._T_patch_base = invert_T(hf.T_base_patch)
+        # cell_of() in plain floats: (col, row) = floor((R_pbᵀ (p - t) - origin) / cell).
+        R, t = hf.T_base_patch[:3, :3], hf.T_base_patch[:3, 3]
+        ex, ey = R[:, 0] / self.cell[0], R[:, 1] / self.cell[1]
+        self._ex = tuple(ex.tolist())
+        self._ey = tuple(ey.tolist())
+        self._off = (
+            float(ex @ t + self.origin[0] / self.cell[0]),
+            float(ey @ t + self.origin[1] / self.cell[1]),
+        )
 
     def cell_of(self, p_base: F64) -> tuple[int, int]:
         """(row, col) of the cell under a base-frame point (may lie outside the grid)."""
-        p = transform_points(self._T_patch_base, p_base[None])[0]
-        c = np.floor((p[:2] - self.origin) / self.cell).astype(int)
-        return int(c[1]), int(c[0])
+        x, y, z = p_base.tolist()
+        ax, ay, az = self._ex
+        bx, by, bz = self._ey
+        col = math.floor(ax * x + ay * y + az * z - self._off[0])
+        row = math.floor(bx * x + by * y + bz * z - self._off[1])
+        return row, col
 
 
 class TileWindow:

@@ -52,6 +52,7 @@ class ContactParams:
         face_grid: Proxy spheres per side of the probe face.
         face_sphere_radius_m: Proxy sphere radius [m].
         tile_window: Contact tiles per side of the window that follows the probe.
+        tile_stride: Height-field cells per contact tile side.
     """
 
     timestep_s: float = 0.001
@@ -61,7 +62,8 @@ class ContactParams:
     slip_eps_m_s: float = 1e-3
     face_grid: int = 5
     face_sphere_radius_m: float = 0.001
-    tile_window: int = 14
+    tile_window: int = 11
+    tile_stride: int = 1
 
 
 def _mesh_to_spec(spec: mujoco.MjSpec, name: str, mesh: trimesh.Trimesh) -> None:
@@ -76,6 +78,14 @@ def _as_slice(adr: NDArray[np.int64]) -> slice | NDArray[np.int64]:
     if np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr))):
         return slice(int(adr[0]), int(adr[0]) + len(adr))
     return adr
+
+
+def _pose(xmat: F64, xpos: F64) -> F64:
+    T = np.empty((4, 4))
+    T[:3, :3] = xmat.reshape(3, 3)
+    T[:3, 3] = xpos
+    T[3] = (0.0, 0.0, 0.0, 1.0)
+    return T
 
 
 def _find(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
@@ -153,8 +163,11 @@ class PhysicsCell:
             W = params.tile_window
             bodies = [_find(m, mujoco.mjtObj.mjOBJ_BODY, f"contact_tile_{k}") for k in range(W * W)]
             mocap = np.array([m.body_mocapid[b] for b in bodies], dtype=np.int64)
-            self.tiles = TileWindow(TileGrid(heightfield), mocap, W)
+            self.tiles = TileWindow(TileGrid(heightfield, params.tile_stride), mocap, W)
+        self._nsteps: dict[float, int] = {}
+        self._jac = np.zeros((6, m.nv))
         self.reset(np.zeros(6))
+        self._probe_sign = self._slide_sign()
 
     @property
     def timestep_s(self) -> float:
@@ -177,29 +190,43 @@ class PhysicsCell:
         self.data.qpos[self._qpos_ix] = q
         self.data.qvel[self._dof_ix] = qd
 
-    def advance(self, q0: F64, qd: F64, duration_s: float) -> None:
+    def advance(self, q0: F64, qd: F64, duration_s: float, q1: F64 | None = None) -> None:
         """Step the physics for ``duration_s`` with the arm moving from ``q0`` at ``qd``.
+
+        The whole interval is one ``mj_step(model, data, nstep)`` call: the arm joints'
+        huge armature keeps them on ``q0 + qd·t`` to < 1e-12 rad over a control period;
+        at the end they are set exactly to ``q1`` and the kinematics refreshed.
 
         Args:
             q0: Arm joint positions (6,) at the start [rad].
             qd: Constant arm joint velocities (6,) over the interval [rad/s].
             duration_s: A whole number of physics steps [s].
+            q1: The arm at the end (6,) [rad] if the caller has it (default ``q0 + qd·duration``).
         """
+        n = self._nsteps.get(duration_s)
+        if n is None:
+            n = self._check_duration(duration_s)
+        d = self.data
+        if self.tiles is not None:
+            self.tiles.follow(d, d.geom_xpos[self.face_geom_id])
+        d.qpos[self._qpos_ix] = q0
+        d.qvel[self._dof_ix] = qd
+        mujoco.mj_step(self.model, d, n)
+        self.contacts.collect()  # also sets the friction held over the next period
+        d.qpos[self._qpos_ix] = q0 + qd * duration_s if q1 is None else q1
+        d.qvel[self._dof_ix] = qd
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+
+    def _check_duration(self, duration_s: float) -> int:
         dt = self.timestep_s
         n = round(duration_s / dt)
         if n < 1 or abs(n * dt - duration_s) > 1e-9:
             raise PhysicsError(
                 f"duration must be a positive multiple of the physics step {dt} s, got {duration_s}"
             )
-        if self.tiles is not None:
-            self.tiles.follow(self.data, self.data.geom_xpos[self.face_geom_id])
-        for k in range(n):
-            self.set_arm(q0 + qd * (k * dt), qd)
-            mujoco.mj_step(self.model, self.data)
-        self.contacts.collect()  # also sets the friction held over the next period
-        self.set_arm(q0 + qd * (n * dt), qd)
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_comPos(self.model, self.data)
+        self._nsteps[duration_s] = n
+        return n
 
     # --- poses and ground truth -------------------------------------------------------
     @property
@@ -214,7 +241,7 @@ class PhysicsCell:
 
     def site_pose(self, site_id: int) -> F64:
         """Pose (4, 4) of a site in the base frame."""
-        return make_T(self.data.site_xmat[site_id].reshape(3, 3), self.data.site_xpos[site_id])
+        return _pose(self.data.site_xmat[site_id], self.data.site_xpos[site_id])
 
     def T_base_tcp(self) -> F64:
         """Calibrated tcp pose (4, 4) (the face centre at nominal compression)."""
@@ -223,12 +250,12 @@ class PhysicsCell:
     def T_base_flange(self) -> F64:
         """Flange pose (4, 4) (= the ``wrist_3_link`` frame)."""
         b = self.flange_body_id
-        return make_T(self.data.xmat[b].reshape(3, 3), self.data.xpos[b])
+        return _pose(self.data.xmat[b], self.data.xpos[b])
 
     def T_base_face(self) -> F64:
         """Pose (4, 4) of the sprung probe face geom now (moves with the spring)."""
         g = self.face_geom_id
-        return make_T(self.data.geom_xmat[g].reshape(3, 3), self.data.geom_xpos[g])
+        return _pose(self.data.geom_xmat[g], self.data.geom_xpos[g])
 
     @property
     def probe_compression_m(self) -> float:
@@ -237,10 +264,9 @@ class PhysicsCell:
 
     def tcp_jacobian(self) -> F64:
         """Geometric Jacobian (6, 6) of the tcp site in the base frame, rows [v; ω]."""
-        jacp = np.zeros((3, self.model.nv))
-        jacr = np.zeros((3, self.model.nv))
-        mujoco.mj_jacSite(self.model, self.data, jacp, jacr, self.tcp_site_id)
-        return np.vstack([jacp[:, self.arm_dof_adr], jacr[:, self.arm_dof_adr]])
+        J = self._jac
+        mujoco.mj_jacSite(self.model, self.data, J[:3], J[3:], self.tcp_site_id)
+        return J[:, self._dof_ix].copy()
 
     def contact_state(self) -> ContactState:
         """Ground-truth contact of the probe with the part after the last step."""
@@ -254,9 +280,9 @@ class PhysicsCell:
         """
         return self.contacts.wrench_tcp(self.T_base_tcp() if T_base_tcp is None else T_base_tcp)
 
-    @property
-    def _probe_sign(self) -> float:
+    def _slide_sign(self) -> float:
         # +1 when the slide axis points along tool +z (into the part), so compression < 0.
+        # Both are fixed in the tool, so this is a constant of the model.
         axis_world = self.data.xaxis[self.probe_joint_id]
         return float(np.sign(np.dot(axis_world, self.T_base_tcp()[:3, 2])) or 1.0)
 
@@ -268,7 +294,10 @@ def _add_face_proxies(
     m = robot_model
     g = _find(m, mujoco.mjtObj.mjOBJ_GEOM, "probe_face")
     body_name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))
-    body = spec.body(body_name)
+    # The proxies get a child body of their own (no joint: welded to the probe, same motion
+    # and dynamics) so its bounding box is the face's and broadphase pairs it only with the
+    # tiles under the face; the probe's other geoms keep the robot collision bits.
+    body = spec.body(body_name).add_body(name="probe_face_proxies")
     half = m.geom_size[g].copy()
     R = matrix_from_quat_wxyz(m.geom_quat[g])
     # Which face of the box is the contact side: the one along tool +z (into the part).
@@ -326,6 +355,9 @@ def compose_spec(
     # The arm is kinematic: actuators stay idle, joints get a large armature so contact
     # forces do not feed back into arm accelerations that are overwritten anyway.
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_ACTUATION.value
+    # Nothing reads MuJoCo's sensors (the F/T is computed from the contacts), and the
+    # force/torque sensors would cost an mj_rnePostConstraint every step.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR.value
     for j in spec.joints:
         if j.name in JOINT_NAMES:
             j.armature = 1e4
@@ -371,7 +403,7 @@ def compose_spec(
             conaffinity=_HFIELD_BITS[1],
             **env_kw,
         )
-        grid = TileGrid(hf)
+        grid = TileGrid(hf, params.tile_stride)
         for k in range(params.tile_window**2):
             body = spec.worldbody.add_body(
                 name=f"contact_tile_{k}", mocap=True, pos=PARKED.tolist()
