@@ -1,23 +1,28 @@
-"""A complete simulated cell for scanning: robot + F/T + lasers + UT probe, with faults.
+"""A complete simulated scanning cell: MuJoCo robot + F/T + lasers + UT probe, with faults.
 
 :func:`build_cell` assembles, for a scene and station, everything the scan controller
-(``backend.control``) needs behind the ``backend.hardware`` Protocols:
+(``backend.control``) needs behind the ``backend.hardware`` Protocols, on the MuJoCo
+physics cell of :mod:`sim.physics` (probe–part contact is MuJoCo contact):
 
-* ``physics="quasistatic"`` (default): :class:`QuasiStaticRobot`, a kinematic UR10e
-  (position-controlled arm, joint speed/acceleration limits, DLS Cartesian velocity) whose
-  sprung probe is a quasi-static spring against the true part mesh, found by ray casting
-  a grid of points of the 25 × 25 mm face along tool z. Cheap enough for ≥10× real time.
-* ``physics="mujoco"``: ``sim.physics.SimRobot`` (MuJoCo contact dynamics).
+* ``robot``: :class:`sim.physics.SimRobot` (500 Hz, kinematic position-controlled arm,
+  dynamic sprung probe and contact); its ``wrench_tcp`` is the F/T reading
+  (:class:`sim.physics.SimForceTorqueSensor`, the part on the tool, pressing → Fz < 0).
+* ``lasers``: :class:`TcpLaserArray`, the HG-C1030 model of :mod:`sim.lasers` on the
+  robot's live tcp pose (``SimRobot.pose_fn("tcp")``), ray cast against the true part.
+* ``probe``: :class:`TriggeredUtProbe`, the CW probe on the live tcp pose
+  (``SimRobot.pose_fn("tcp")``) with a couplant film computed from the *actual* probe
+  pose, contact force and the true surface (:class:`CouplantModel`); it implements
+  ``backend.hardware.UltrasonicProbe`` (``fire``) and the buffered, position-triggered
+  acquisition ``trigger``/``collect`` of ``backend.control.TriggeredProbe``.
 
-Contact model of the quasi-static probe (SI): the face at rest stands ``rest_offset`` beyond
-the tcp along tool z; with ``s`` the nearest surface distance beyond the tcp plane
-(over the face grid) the spring compression is ``c = rest_offset − s`` and the axial force
-``k·c + b·ċ`` (a hard stop beyond ``travel``). The part pushes back along its outward
-normal; Coulomb friction ``μ·F_n`` opposes the tangential tcp velocity (regularised below
-1 mm/s). The F/T reads that wrench about the tcp in the tcp frame (pressing: Fz < 0) plus
-white noise. The couplant film under the UT beam (what the front-wall gate measures) is
-``film0 + c_F·(F_ref − F_n) + ½·w·|tan θ|`` — it thins with force and opens with the tilt θ
-of the face against the surface (w the face width).
+Couplant film under the UT beam (what the front-wall gate measures as the probe offset):
+the probe face is a rigid 25 × 25 mm plane at the tcp orientation; rays along tool z from
+a grid over the face and from each beam ray footprint point find the gap ``g(x)`` between
+the face plane and the true mesh. The face rests on its lowest points, so the film at a
+beam point is ``g(x) − min_face g`` (this carries the real tilt of the face against the
+true surface, ≈ ½·w·tan θ at the centre, and the surface curvature under the face), plus
+the gel layer squeezed by the contact force ``h₀ + c_F·(F_ref − F_n)``, plus the surface
+roughness ``r(x)`` (a seeded, stationary random field, RMS ``roughness_rms_m``).
 
 Fault injection (:class:`Faults`): blocked lasers (never return) and a force spike added
 to the measured wrench over a time window.
@@ -27,7 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -35,11 +40,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from backend.core.transforms import invert_T, make_T, rotate_vectors, transform_points
 from backend.hardware import AScan, LaserReading, RobotState
-from backend.robot import UR10E, RobotModel, ToolCalibration, ik_tcp, load_tool_calibration
+from backend.robot import ToolCalibration, ik_tcp, load_tool_calibration
 from backend.robot import nearest_solution as _nearest
 
 from .errors import SimError
-from .lasers import SimLaserArray
 from .ndt import SimUltrasonicProbe, UtProbeConfig
 from .scene import Scene, load_scene
 from .world import World, build_world
@@ -70,10 +74,9 @@ class ContactTruth:
     Attributes:
         in_contact: The face touches the part.
         normal_force_n: Normal force [N].
-        point_base: Contact point (3,) [m]; NaN when not in contact.
+        point_base: Centre of pressure (3,) [m]; NaN when not in contact.
         normal_base: Outward surface normal (3,) there; NaN when not in contact.
         compression_m: Spring compression [m] (≤ 0: free).
-        film_m: Couplant film under the beam [m].
     """
 
     in_contact: bool
@@ -81,39 +84,218 @@ class ContactTruth:
     point_base: F64
     normal_base: F64
     compression_m: float
-    film_m: float
 
 
 @dataclass(frozen=True)
 class CouplantModel:
-    """Couplant film under the CW probe (see the module docstring).
+    """Couplant film under the CW probe (see the module docstring), SI.
 
     Attributes:
-        film_m: Film at the reference force and no tilt [m].
-        per_newton_m: Thinning per newton above the reference force [m/N].
+        gel_film_m: Gel layer under the face at the reference force [m].
+        per_newton_m: Thinning of the gel layer per newton above the reference [m/N].
+        min_gel_m: Thinnest gel layer [m].
         reference_force_n: Reference force [N].
+        roughness_rms_m: RMS height of the surface roughness field [m].
+        roughness_wavelengths_m: (shortest, longest) wavelength of the roughness [m].
+        roughness_waves: Plane waves summed into the roughness field.
+        face_grid: Gap samples per side of the face (edges included).
+        lookback_m: Rays start this far behind the tcp plane [m].
+        seed: Seed of the roughness field.
     """
 
-    film_m: float = 0.4e-3
-    per_newton_m: float = 4e-6
+    gel_film_m: float = 0.10e-3
+    per_newton_m: float = 2e-6
+    min_gel_m: float = 0.02e-3
     reference_force_n: float = 50.0
+    roughness_rms_m: float = 20e-6
+    roughness_wavelengths_m: tuple[float, float] = (0.002, 0.02)
+    roughness_waves: int = 32
+    face_grid: int = 7
+    lookback_m: float = 0.03
+    seed: int = 0
 
 
-class QuasiStaticRobot:
-    """Kinematic UR10e with a quasi-static sprung probe (implements ``backend.hardware.Robot``).
+class CouplantFilm:
+    """The couplant film under beam points for a probe pose (see the module docstring).
 
     Args:
-        world: The built scene (ray caster, part).
-        station: Station index (its base frame is the robot base).
-        tool: Tool calibration.
-        q0: Initial joint positions (6,) [rad].
-        seed: F/T noise seed.
-        control_period_s: Control period [s].
-        friction: Coulomb μ, or a function of base-frame points (N, 3) → (N,) μ.
-        ft_noise: (σ_force [N], σ_torque [N·m]).
-        couplant: Couplant film model.
-        face_grid: Face sample points per side.
-        dls_damping: Damping of the Cartesian velocity solve.
+        world: The built scene (ray caster).
+        station: Station index (base frame).
+        tool: Tool calibration (face size).
+        model: Film parameters.
+    """
+
+    def __init__(self, world: World, station: int, tool: ToolCalibration, model: CouplantModel):
+        self.world = world
+        self.model = model
+        self.T_cell_base = world.T_cell_base[station]
+        half = 0.5 * np.asarray(tool.probe_face_size, dtype=np.float64)
+        g = model.face_grid
+        A, B = np.meshgrid(np.linspace(-half[0], half[0], g), np.linspace(-half[1], half[1], g))
+        self.face_tcp = np.column_stack([A.ravel(), B.ravel(), np.zeros(A.size)])
+        rng = np.random.default_rng(model.seed)
+        n = model.roughness_waves
+        lo, hi = model.roughness_wavelengths_m
+        lam = np.exp(rng.uniform(np.log(lo), np.log(hi), n))
+        d = rng.normal(size=(n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        self._k = d * (2.0 * np.pi / lam)[:, None]
+        self._phase = rng.uniform(0.0, 2.0 * np.pi, n)
+        # Equal power per wave: RMS of Σ a·sin = a·√(n/2).
+        self._amp = model.roughness_rms_m / np.sqrt(n / 2.0)
+
+    def roughness_m(self, points_base: F64) -> F64:
+        """Roughness height (N,) [m] of the surface at points (N, 3) (zero mean)."""
+        p = np.asarray(points_base, dtype=np.float64).reshape(-1, 3)
+        return np.asarray(self._amp * np.sin(p @ self._k.T + self._phase).sum(axis=1))
+
+    def gaps_m(self, T_base_tcp: F64, points_tcp: F64) -> F64:
+        """Gap (N,) [m] along tool z from the tcp plane to the true part at tcp-frame
+        points (N, 3) (z ignored); inf where the ray misses the part."""
+        R, p = T_base_tcp[:3, :3], T_base_tcp[:3, 3]
+        z = R[:, 2]
+        lb = self.model.lookback_m
+        o = points_tcp[:, :2] @ R[:, :2].T + (p - lb * z)
+        Rc, tc = self.T_cell_base[:3, :3], self.T_cell_base[:3, 3]
+        d = np.broadcast_to(z @ Rc.T, o.shape)
+        hits = self.world.cast(o @ Rc.T + tc, np.ascontiguousarray(d))
+        return np.where((hits.geometry == 0) & np.isfinite(hits.t), hits.t - lb, np.inf)
+
+    def film_m(
+        self, T_base_tcp: F64, beam_points_base: F64, force_n: float, in_contact: bool
+    ) -> F64:
+        """Film thickness (K,) [m] under beam points (K, 3) for a tcp pose (4, 4).
+
+        Args:
+            T_base_tcp: Probe pose.
+            beam_points_base: Beam footprint points in the tcp plane (base frame).
+            force_n: Contact normal force [N].
+            in_contact: The face touches the part (else an air gap: no coupling).
+        """
+        m = self.model
+        T_tcp_base = invert_T(T_base_tcp)
+        beam_tcp = transform_points(T_tcp_base, beam_points_base)
+        g = self.gaps_m(T_base_tcp, np.concatenate([self.face_tcp, beam_tcp]))
+        nf = len(self.face_tcp)
+        g_face, g_beam = g[:nf], g[nf:]
+        seat = float(np.min(g_face)) if np.isfinite(g_face).any() else 0.0
+        gel = max(m.gel_film_m + m.per_newton_m * (m.reference_force_n - force_n), m.min_gel_m)
+        film = g_beam - seat + gel + self.roughness_m(beam_points_base)
+        if not in_contact:
+            film = film + 0.005
+        film = np.where(np.isfinite(film), film, 0.005)
+        return np.asarray(np.maximum(film, 5e-6), dtype=np.float64)
+
+
+class TriggeredUtProbe:
+    """The simulated CW probe with buffered, position-triggered acquisition.
+
+    ``trigger()`` latches what the shot sees *now* (tcp pose, film from the live contact);
+    ``collect()`` synthesises every latched shot in batches (like a digitiser's
+    acquisition buffer read after the line). ``fire()`` is the single synchronous shot of
+    ``backend.hardware.UltrasonicProbe``.
+
+    Args:
+        pose: Returns the live T_base_tcp (4, 4).
+        structure: Maps part-frame-independent base points (K, 3) to a LocalStructure.
+        film: Couplant film computer.
+        contact: Returns the live :class:`ContactTruth`.
+        rng: Noise source of the A-scans.
+        config: Probe settings.
+        batch: Shots synthesised per batch.
+    """
+
+    def __init__(
+        self,
+        pose: Callable[[], F64],
+        structure: Callable[[F64], Any],
+        film: CouplantFilm,
+        contact: Callable[[], ContactTruth],
+        *,
+        rng: np.random.Generator,
+        config: UtProbeConfig | None = None,
+        batch: int = 256,
+    ) -> None:
+        self._pose = pose
+        self._structure = structure
+        self._filmc = film
+        self._contact = contact
+        self._pending_film: F64 = np.zeros(0)
+        self.sim = SimUltrasonicProbe(pose, self._query, rng=rng, config=config)
+        self.config = self.sim.config
+        self.batch = int(batch)
+        self._poses: list[F64] = []
+        self._films: list[F64] = []
+
+    def _query(self, points_base: F64) -> tuple[Any, F64]:
+        return self._structure(points_base), self._pending_film
+
+    def _latch(self) -> tuple[F64, F64]:
+        T = np.array(self._pose(), dtype=np.float64)
+        c = self._contact()
+        pts = self.sim.beam_points_base(T)
+        return T, self._filmc.film_m(T, pts, c.normal_force_n, c.in_contact)
+
+    def _synthesise(self, poses: F64, films: F64) -> F64:
+        self._pending_film = films.reshape(-1)
+        try:
+            return self.sim.fire_at(poses)
+        finally:
+            self._pending_film = np.zeros(0)
+
+    def _ascans(self, poses: F64, samples: F64) -> list[AScan]:
+        c = self.config
+        return [
+            AScan(s, c.sample_rate_hz, c.frequency_hz, T)
+            for s, T in zip(samples, poses, strict=True)
+        ]
+
+    def fire(self) -> AScan:
+        """Fire once at the current pose (synchronous)."""
+        T, film = self._latch()
+        return self._ascans(T[None], self._synthesise(T[None], film))[0]
+
+    def trigger(self) -> None:
+        """Latch a shot at the current pose and contact."""
+        T, film = self._latch()
+        self._poses.append(T)
+        self._films.append(film)
+
+    @property
+    def pending(self) -> int:
+        """Latched shots not yet collected."""
+        return len(self._poses)
+
+    def collect(self) -> list[AScan]:
+        """A-scans of every latched shot, in trigger order; clears the buffer."""
+        out: list[AScan] = []
+        poses, films = self._poses, self._films
+        self._poses, self._films = [], []
+        for i in range(0, len(poses), self.batch):
+            P = np.asarray(poses[i : i + self.batch])
+            F = np.asarray(films[i : i + self.batch])
+            out.extend(self._ascans(P, self._synthesise(P, F)))
+        return out
+
+    def film_at(self, T_base_tcp: F64, force_n: float = 50.0) -> F64:
+        """Film (K,) [m] under the beam for a pose in contact (ground truth, for tests)."""
+        T = np.asarray(T_base_tcp, dtype=np.float64)
+        return self._filmc.film_m(T, self.sim.beam_points_base(T), force_n, True)
+
+
+class TcpLaserArray:
+    """The tool's three lasers on a live tcp pose (implements ``backend.hardware.LaserArray``).
+
+    The HG-C1030 model of :func:`sim.lasers.cast_lasers` (30 ± 5 mm window, NaN outside,
+    Gaussian range noise), vectorised: the beams are fixed in the tcp frame, so one read
+    is one matrix product and one ray cast.
+
+    Args:
+        world: The built scene.
+        station: Station whose base frame ``tcp_pose`` refers to.
+        tool: Tool calibration (laser frames, window, accuracy).
+        tcp_pose: Callable returning the live ``T_base_tcp`` (4, 4).
+        rng: Noise source.
     """
 
     def __init__(
@@ -121,246 +303,35 @@ class QuasiStaticRobot:
         world: World,
         station: int,
         tool: ToolCalibration,
-        *,
-        q0: ArrayLike,
-        seed: int = 0,
-        control_period_s: float = 0.002,
-        friction: float | Callable[[F64], F64] = 0.25,
-        ft_noise: tuple[float, float] = (0.05, 0.002),
-        couplant: CouplantModel | None = None,
-        face_grid: int = 3,
-        dls_damping: float = 0.01,
+        tcp_pose: Callable[[], F64],
+        rng: np.random.Generator,
     ) -> None:
         self.world = world
-        self.station = station
-        self.tool = tool
-        self.model = RobotModel(tool)
-        self.robot = UR10E
-        self.T_cell_base = world.T_cell_base[station]
-        self.T_base_cell = invert_T(self.T_cell_base)
-        self.friction = friction
-        self.couplant = couplant or CouplantModel()
-        self.dls_damping = dls_damping
-        self._period = float(control_period_s)
-        self._rng = np.random.default_rng(seed)
-        self._sigma = np.array([ft_noise[0]] * 3 + [ft_noise[1]] * 3)
-        half = 0.5 * np.asarray(tool.probe_face_size, dtype=np.float64)
-        a = np.linspace(-half[0], half[0], face_grid)
-        b = np.linspace(-half[1], half[1], face_grid)
-        A, B = np.meshgrid(a, b)
-        self._face_tcp = np.column_stack([A.ravel(), B.ravel(), np.zeros(A.size)])
-        self._face_width = float(min(tool.probe_face_size))
-        self._lookback = 0.03
-        self._T_tcp_flange = invert_T(tool.T_flange_tcp)
-        self._T_tcp_laser = self._T_tcp_flange[None] @ np.asarray(tool.T_flange_laser, float)
-        self._q = np.zeros(6)
-        self._qd = np.zeros(6)
-        self._cycle = 0
-        self._mode = "hold"
-        self._target = np.zeros(6)
-        self._compression = -1.0
-        self.reset(q0)
-
-    # --- Robot protocol ---------------------------------------------------------------
-    @property
-    def control_period_s(self) -> float:
-        """Control period [s]."""
-        return self._period
-
-    def state(self) -> RobotState:
-        """State after the last :meth:`sync`."""
-        return self._state
-
-    def command_joint_positions(self, q: NDArray[np.float64]) -> None:
-        """Servo toward joint positions (6,) [rad]."""
-        self._mode, self._target = "position", self._vec(q, "q")
-
-    def command_joint_velocities(self, qd: NDArray[np.float64]) -> None:
-        """Joint speeds (6,) [rad/s]."""
-        self._mode, self._target = "velocity", self._vec(qd, "qd")
-
-    def command_tcp_velocity(self, twist_base: NDArray[np.float64]) -> None:
-        """TCP twist (6,) in the base frame [m/s, rad/s]."""
-        self._mode, self._target = "tcp_velocity", self._vec(twist_base, "twist_base")
-
-    def stop(self) -> None:
-        """Decelerate to rest at the acceleration limit."""
-        self._mode, self._target = "stop", np.zeros(6)
-
-    def sync(self) -> RobotState:
-        """Advance one control period and return the new state."""
-        T = self._period
-        qd = self._limit(self._desired_velocity())
-        q1 = np.clip(self._q + qd * T, self.robot.q_min, self.robot.q_max)
-        self._qd = (q1 - self._q) / T
-        self._q = q1
-        self._cycle += 1
-        self._update_contact()
-        self._state = self._make_state()
-        return self._state
-
-    # --- extras -----------------------------------------------------------------------
-    def reset(self, q: ArrayLike) -> None:
-        """Put the arm at rest at ``q`` (6,), time zero, holding position."""
-        self._q = self._vec(q, "q")
-        self._qd = np.zeros(6)
-        self._mode = "hold"
-        self._target = self._q.copy()
-        self._cycle = 0
-        self._compression = -1.0
-        self._update_contact()
-        self._state = self._make_state()
-
-    def reset_to(self, q: ArrayLike) -> None:
-        """Alias of :meth:`reset` (the name ``SimCell.reset_robot`` uses)."""
-        self.reset(q)
-
-    def pose_fn(self, frame: Literal["tcp", "flange"] = "tcp") -> Callable[[], F64]:
-        """Callable returning the current pose (4, 4) of ``frame`` in the base frame."""
-        if frame == "tcp":
-            return lambda: self._T_tcp.copy()
-        if frame == "flange":
-            return lambda: self._T_tcp @ self._T_tcp_flange
-        raise SimError(f"frame must be 'tcp' or 'flange', got {frame!r}")
-
-    @property
-    def contact(self) -> ContactTruth:
-        """Ground-truth contact after the last period."""
-        return self._truth
-
-    # --- internals --------------------------------------------------------------------
-
-    @staticmethod
-    def _vec(v: ArrayLike, name: str) -> F64:
-        a = np.asarray(v, dtype=np.float64)
-        if a.shape != (6,) or not np.all(np.isfinite(a)):
-            raise SimError(f"{name} must be 6 finite numbers, got shape {a.shape}")
-        return a.copy()
-
-    def _desired_velocity(self) -> F64:
-        if self._mode in ("hold", "stop"):
-            return np.zeros(6)
-        if self._mode == "velocity":
-            return self._target
-        if self._mode == "tcp_velocity":
-            J = self._J
-            A = J @ J.T + self.dls_damping**2 * np.eye(6)
-            return np.asarray(J.T @ np.linalg.solve(A, self._target), dtype=np.float64)
-        e = self._target - self._q
-        v = np.sign(e) * np.minimum(
-            np.abs(e) / self._period, np.sqrt(2.0 * self.robot.a_max * np.abs(e))
-        )
-        return np.asarray(v, dtype=np.float64)
-
-    def _limit(self, qd: F64) -> F64:
-        vmax, amax = self.robot.v_max, self.robot.a_max
-        s_v = float(np.min(vmax / np.maximum(np.abs(qd), 1e-300)))
-        if s_v < 1.0:
-            qd = qd * s_v
-        dq = qd - self._qd
-        s_a = float(np.min(amax * self._period / np.maximum(np.abs(dq), 1e-300)))
-        if s_a < 1.0:
-            qd = self._qd + dq * s_a
-        return qd
-
-    def _update_contact(self) -> None:
-        """Pose, Jacobian, probe contact and laser hits of the new configuration.
-
-        The face rays and the laser beams go to the ray caster in one call.
-        """
-        self._T_tcp = self.model.frame_pose(self._q, "tcp")
-        self._J = self.model.jacobian(self._q, "tcp")
-        R, p = self._T_tcp[:3, :3], self._T_tcp[:3, 3]
-        z = R[:, 2]
-        origins_base = self._face_tcp @ R.T + (p - self._lookback * z)
-        T_bl = self._T_tcp @ self._T_tcp_laser
-        nf = len(origins_base)
-        o = np.concatenate([origins_base, T_bl[:, :3, 3]])
-        d = np.concatenate([np.broadcast_to(z, (nf, 3)), T_bl[:, :3, 2]])
-        Rc, tc = self.T_cell_base[:3, :3], self.T_cell_base[:3, 3]
-        hits = self.world.cast(o @ Rc.T + tc, d @ Rc.T)
-        self._laser_hits = (hits.t[nf:], hits.geometry[nf:])
-        t_face = hits.t[:nf]
-        s = np.where(
-            (hits.geometry[:nf] == 0) & np.isfinite(t_face), t_face - self._lookback, np.inf
-        )
-        i = int(np.argmin(s))
-        rest = self.tool.probe_rest_offset
-        c = rest - float(s[i]) if np.isfinite(s[i]) else -1.0
-        c_prev = self._compression
-        self._compression = c
-        nan3 = np.full(3, np.nan)
-        c_ = self.couplant
-        if c <= 0.0:
-            self._wrench = np.zeros(6)
-            self._truth = ContactTruth(False, 0.0, nan3, nan3, c, c_.film_m - c)
-            return
-        k, travel = self.tool.probe_stiffness, self.tool.probe_travel
-        axial = k * min(c, travel) + 1e6 * max(c - travel, 0.0)
-        if c_prev > 0.0:
-            axial += self.tool.probe_damping * (c - c_prev) / self._period
-        n = self.T_base_cell[:3, :3] @ hits.normal_cell[i]
-        if n @ z > 0.0:
-            n = -n
-        cos_t = max(float(-(n @ z)), 0.5)
-        fn = max(axial, 0.0) / cos_t
-        point = origins_base[i] + (self._lookback + s[i]) * z
-        v = self._J[:3] @ self._qd
-        vt = v - (v @ n) * n
-        mu = (
-            float(np.asarray(self.friction(point[None]))[0])
-            if callable(self.friction)
-            else float(self.friction)
-        )
-        F = fn * n - (mu * fn / np.sqrt(vt @ vt + 1e-6)) * vt
-        r = point - p
-        tau = np.array(
-            [r[1] * F[2] - r[2] * F[1], r[2] * F[0] - r[0] * F[2], r[0] * F[1] - r[1] * F[0]]
-        )
-        self._wrench = np.concatenate([R.T @ F, R.T @ tau])
-        tilt = float(np.sqrt(max(1.0 - cos_t**2, 0.0)) / cos_t)
-        film = (
-            c_.film_m
-            + c_.per_newton_m * (c_.reference_force_n - fn)
-            + 0.5 * self._face_width * tilt
-        )
-        self._truth = ContactTruth(True, fn, point, n, c, max(film, 2e-5))
-
-    def laser_reading(self, rng: np.random.Generator) -> LaserReading:
-        """The lasers at the current pose (the HG-C1030 model of :mod:`sim.lasers`)."""
-        t, _g = self._laser_hits
-        tool = self.tool
-        ok = np.isfinite(t) & (np.abs(t - tool.laser_range) <= tool.laser_range_tolerance)
-        dist = np.where(ok, t + rng.normal(0.0, tool.laser_accuracy, len(t)), np.nan)
-        pts = np.full((len(t), 3), np.nan)
-        T = self._T_tcp_laser[ok]
-        pts[ok] = T[:, :3, 3] + T[:, :3, 2] * dist[ok, None]
-        return LaserReading(distances_m=dist, points_tcp=pts)
-
-    def _make_state(self) -> RobotState:
-        w = self._wrench + self._rng.normal(0.0, 1.0, 6) * self._sigma
-        return RobotState(
-            t_s=self._cycle * self._period,
-            q=self._q.copy(),
-            qd=self._qd.copy(),
-            T_base_tcp=self._T_tcp.copy(),
-            wrench_tcp=w,
-        )
-
-
-class CellLaserArray:
-    """The lasers of a :class:`QuasiStaticRobot`, read from its last ray cast (a LaserArray)."""
-
-    def __init__(self, robot: QuasiStaticRobot, rng: np.random.Generator) -> None:
-        self.robot = robot
+        self.tcp_pose = tcp_pose
         self.rng = rng
+        T_tcp_laser = invert_T(tool.T_flange_tcp)[None] @ np.asarray(tool.T_flange_laser, float)
+        self._o_tcp = np.ascontiguousarray(T_tcp_laser[:, :3, 3])
+        self._d_tcp = np.ascontiguousarray(T_tcp_laser[:, :3, 2])
+        self._T_cell_base = world.T_cell_base[station]
+        self.range_m = float(tool.laser_range)
+        self.tolerance_m = float(tool.laser_range_tolerance)
+        self.accuracy_m = float(tool.laser_accuracy)
 
     def read(self) -> LaserReading:
-        return self.robot.laser_reading(self.rng)
+        T = self._T_cell_base @ self.tcp_pose()
+        R, p = T[:3, :3], T[:3, 3]
+        hits = self.world.cast(self._o_tcp @ R.T + p, self._d_tcp @ R.T)
+        t = hits.t
+        ok = np.isfinite(t) & (np.abs(t - self.range_m) <= self.tolerance_m)
+        d = np.where(ok, t + self.rng.normal(0.0, self.accuracy_m, len(t)), np.nan)
+        pts = self._o_tcp + self._d_tcp * d[:, None]
+        return LaserReading(distances_m=d, points_tcp=pts)
 
 
 class FaultyRobot:
     """A Robot whose measured wrench carries an injected force spike.
+
+    Everything else (``pose_fn``, ``add_sync_callback``, ``reset`` …) is the inner robot's.
 
     Args:
         inner: The robot to wrap.
@@ -370,6 +341,9 @@ class FaultyRobot:
     def __init__(self, inner: Any, spike: tuple[float, float, float]) -> None:
         self.inner = inner
         self.spike = spike
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
 
     @property
     def control_period_s(self) -> float:
@@ -427,11 +401,13 @@ class SimCell:
         world: Its built world.
         station: Station index.
         tool: Tool calibration.
-        robot: The Robot (possibly wrapped with faults).
+        robot: The Robot (``sim.physics.SimRobot``, possibly wrapped with faults).
         lasers: The LaserArray (possibly with blocked beams).
         probe: The UT probe.
         contact: Callable returning the ground-truth :class:`ContactTruth`.
         mesh_base: True part surface in the base frame.
+        physics: The MuJoCo physics cell (``sim.physics.PhysicsCell``).
+        couplant: The couplant film model.
     """
 
     scene: Scene
@@ -440,15 +416,21 @@ class SimCell:
     tool: ToolCalibration
     robot: Any
     lasers: Any
-    probe: SimUltrasonicProbe
+    probe: TriggeredUtProbe
     contact: Callable[[], ContactTruth]
     mesh_base: trimesh.Trimesh
+    physics: Any = None
+    couplant: CouplantFilm | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def sim_robot(self) -> Any:
+        """The unwrapped ``SimRobot``."""
+        return self.robot.inner if isinstance(self.robot, FaultyRobot) else self.robot
 
     def reset_robot(self, q: ArrayLike) -> None:
         """Put the (unwrapped) robot at rest at ``q`` (6,) [rad], time zero."""
-        inner = self.robot.inner if isinstance(self.robot, FaultyRobot) else self.robot
-        inner.reset(np.asarray(q, dtype=np.float64))
+        self.sim_robot.reset(np.asarray(q, dtype=np.float64))
 
     @property
     def T_base_part(self) -> F64:
@@ -477,81 +459,70 @@ def build_cell(
     scene: Scene | str,
     station: int | str = 0,
     *,
-    physics: Literal["quasistatic", "mujoco"] = "quasistatic",
     q0: ArrayLike | None = None,
     seed: int = 0,
     friction: float | Callable[[F64], F64] = 0.25,
     faults: Faults | None = None,
     ut: UtProbeConfig | None = None,
     couplant: CouplantModel | None = None,
+    patch: Any = None,
 ) -> SimCell:
-    """Assemble a simulated scanning cell for a scene and station.
+    """Assemble the simulated scanning cell (MuJoCo physics) for a scene and station.
 
     Args:
         scene: A scene, a built-in scene name or a scene file path.
         station: Station index or name.
-        physics: Contact model (see the module docstring).
         q0: Initial joint positions (6,) [rad]; default :data:`Q_REF`.
         seed: Seed of every noise source.
-        friction: Coulomb μ or a friction map of base-frame points.
+        friction: Coulomb μ or a friction map of base-frame points (N, 3) → (N,).
         faults: Injected faults.
         ut: UT probe settings.
         couplant: Couplant film model.
+        patch: ``sim.physics.ContactPatch`` where the part's contact height field goes
+            (default: the physics cell's choice, the surface within reach).
     """
+    from .physics import ContactParams, SimRobot, build_physics
+
     sc = scene if isinstance(scene, Scene) else load_scene(str(scene))
     world = build_world(sc)
     k = sc.station_index(station)
     tool = load_tool_calibration("cw_probe")
     q_init = Q_REF.copy() if q0 is None else np.asarray(q0, dtype=np.float64)
     rng = np.random.default_rng(seed)
-    cm = couplant or CouplantModel()
-    robot: Any
-    if physics == "quasistatic":
-        qs = QuasiStaticRobot(world, k, tool, q0=q_init, seed=seed, friction=friction, couplant=cm)
-        robot, tcp = qs, qs.pose_fn("tcp")
-        lasers: Any = CellLaserArray(qs, rng)
+    cm = couplant or CouplantModel(seed=seed)
+    pc = build_physics(sc, k, patch=patch, params=ContactParams(friction=friction))
+    mj = SimRobot(pc, q0=q_init, seed=seed)
+    lasers: Any = TcpLaserArray(world, k, tool, mj.pose_fn("tcp"), rng)
 
-        def contact() -> ContactTruth:
-            return qs.contact
-
-    elif physics == "mujoco":
-        from .physics import ContactParams, SimRobot, build_physics
-
-        pc = build_physics(sc, k, params=ContactParams(friction=friction))
-        mj = SimRobot(pc, q0=q_init, seed=seed)
-        robot, tcp = mj, mj.pose_fn("tcp")
-        lasers = SimLaserArray(world, k, tool, mj.pose_fn("flange"), rng)
-
-        def contact() -> ContactTruth:
-            cs = pc.contact_state()
-            fn = cs.normal_force_n
-            film = cm.film_m + cm.per_newton_m * (cm.reference_force_n - fn)
-            return ContactTruth(
-                cs.in_contact,
-                fn,
-                cs.point_base,
-                cs.normal_base,
-                cs.probe_compression_m,
-                max(film, 2e-5) if cs.in_contact else cm.film_m + 0.005,
-            )
-
-    else:
-        raise SimError(f"physics must be 'quasistatic' or 'mujoco', got {physics!r}")
+    def contact() -> ContactTruth:
+        cs = pc.contact_state()
+        return ContactTruth(
+            cs.in_contact,
+            cs.normal_force_n,
+            cs.point_base,
+            cs.normal_base,
+            cs.probe_compression_m,
+        )
 
     part = world.part
     T_part_base = invert_T(world.T_base_cell(k) @ world.T_cell_part)
 
-    def query(points_base: F64) -> tuple[Any, F64]:
-        structure = part.structure_at(transform_points(T_part_base, points_base))
-        return structure, np.full(len(points_base), contact().film_m)
+    def structure(points_base: F64) -> Any:
+        return part.structure_at(transform_points(T_part_base, points_base))
 
-    probe = SimUltrasonicProbe(tcp, query, rng=np.random.default_rng(seed + 1), config=ut)
+    film = CouplantFilm(world, k, tool, cm)
+    probe = TriggeredUtProbe(
+        mj.pose_fn("tcp"), structure, film, contact, rng=np.random.default_rng(seed + 1), config=ut
+    )
     f = faults or Faults()
     if f.blocked_lasers:
         lasers = BlockedLasers(lasers, f.blocked_lasers)
+    robot: Any = mj
     if f.force_spike is not None:
-        robot = FaultyRobot(robot, f.force_spike)
-    return SimCell(sc, world, k, tool, robot, lasers, probe, contact, world.part_mesh_in_base(k))
+        robot = FaultyRobot(mj, f.force_spike)
+    return SimCell(
+        sc, world, k, tool, robot, lasers, probe, contact, world.part_mesh_in_base(k), pc, film
+    )
 
 
 def reference_configuration(p_base: ArrayLike) -> F64:
@@ -564,13 +535,11 @@ def reference_configuration(p_base: ArrayLike) -> F64:
     return q
 
 
-def fire_batch(probe: SimUltrasonicProbe, poses: F64) -> list[AScan]:
-    """A-scans at several poses without moving (for tests of the gates)."""
-    samples = probe.fire_at(poses)
-    c = probe.config
-    return [
-        AScan(s, c.sample_rate_hz, c.frequency_hz, T) for s, T in zip(samples, poses, strict=True)
-    ]
+def fire_batch(probe: TriggeredUtProbe, poses: F64, force_n: float = 50.0) -> list[AScan]:
+    """A-scans at several poses in contact without moving (for tests of the gates)."""
+    P = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    films = np.stack([probe.film_at(T, force_n) for T in P])
+    return probe._ascans(P, probe._synthesise(P, films))
 
 
 def truth_raster_plan(
@@ -660,18 +629,224 @@ def truth_raster_plan(
     }
 
 
+def start_configuration(cell: SimCell, plan: Any, standoff_m: float = 0.05) -> F64:
+    """Where a scan of ``plan`` (a ``backend.control.ScanPlan``) starts (6,) [rad].
+
+    The plan's approach start if it has one; else the configuration ``standoff_m`` back
+    along the tool axis from the first tool pose, on the branch of the first joint-path
+    configuration (a planner plan whose approach could not be planned).
+    """
+    if len(plan.approach):
+        return np.asarray(plan.approach[0], dtype=np.float64)
+    T = (
+        plan.tool_poses[0].copy()
+        if plan.tool_poses is not None
+        else make_T(np.eye(3), plan.points_base[0])
+    )
+    T[:3, 3] -= standoff_m * T[:3, 2]
+    ref = plan.joint_path[0] if plan.joint_path is not None else reference_configuration(T[:3, 3])
+    q = _nearest(ik_tcp(T, cell.tool).q[0], ref)
+    if not np.all(np.isfinite(q)):
+        raise SimError("no configuration above the plan's first waypoint")
+    return np.asarray(q, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class PlannedRoi:
+    """A plan made by ``backend.planning`` from a simulated capture of a station.
+
+    Attributes:
+        plan: The ``plan.json`` document.
+        capture: The ``sim.capture.Capture``.
+        roi_polygon_px: The operator's rectangle (4, 2) [px].
+        size_m: Requested surface extent (width, height) [m].
+        plan_time_s: Wall time of the planner [s].
+    """
+
+    plan: dict[str, Any]
+    capture: Any
+    roi_polygon_px: F64
+    size_m: tuple[float, float]
+    plan_time_s: float
+
+
+def plan_station_roi(
+    scene: Scene | str,
+    station: int | str,
+    size_m: tuple[float, float],
+    *,
+    distance_m: float = 1.0,
+    center_px: tuple[float, float] | None = None,
+    seed: int = 0,
+    **plan_options: Any,
+) -> PlannedRoi:
+    """Capture a station (``sim.capture.capture_station``) and plan an ROI of about
+    ``size_m`` of surface around the image centre with the real planner
+    (``backend.planning.plan.make_plan``, through the capture-format round trip).
+
+    Args:
+        scene: Scene or name.
+        station: Station index or name.
+        size_m: Surface extent (width along image u, height along v) [m].
+        distance_m: Camera stand-off of the capture [m].
+        center_px: ROI centre (u, v) [px]; default the image centre.
+        seed: Capture noise seed.
+        **plan_options: Passed to ``make_plan`` (spacing_m, step_m, …).
+    """
+    import tempfile
+    import time
+
+    from backend.perception.capture import load_capture
+    from backend.perception.roi import Roi, rectangle
+    from backend.planning.plan import make_plan
+
+    from .capture import capture_station, write_capture
+
+    sim_cap = capture_station(scene, station, distance=distance_m, seed=seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_capture(sim_cap, tmp)
+        cap = load_capture(tmp)
+    z = float(np.median(cap.depth_m[cap.depth_m > 0]))
+    f = float(cap.intrinsics.K[0, 0])
+    w, h = size_m[0] * f / z, size_m[1] * f / z
+    cu, cv = center_px or (cap.intrinsics.width / 2, cap.intrinsics.height / 2)
+    poly = rectangle(cu - w / 2, cv - h / 2, cu + w / 2, cv + h / 2)
+    t0 = time.perf_counter()
+    plan = make_plan(cap, Roi((poly,)), seed=seed, **plan_options)
+    return PlannedRoi(
+        plan.to_dict(),
+        sim_cap,
+        poly,
+        (float(size_m[0]), float(size_m[1])),
+        time.perf_counter() - t0,
+    )
+
+
+def roi_true_surface(cell: SimCell, capture: Any, polygon_px: F64, stride_px: int = 3) -> F64:
+    """The true part surface (M, 3) [m, base frame] the operator's ROI polygon selects.
+
+    Every ``stride_px``-th pixel inside the polygon is cast from the capture's camera onto
+    the true scene; hits on the part are kept (what the operator saw and selected).
+    """
+    from backend.perception.roi import Roi
+
+    K = np.asarray(capture.K, dtype=np.float64)
+    H, W = capture.depth_m.shape
+    mask = Roi((np.asarray(polygon_px, dtype=np.float64),)).mask(W, H)
+    v, u = np.nonzero(mask[::stride_px, ::stride_px])
+    u, v = u * stride_px + 0.5, v * stride_px + 0.5
+    rays_cam = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))])
+    rays_cam /= np.linalg.norm(rays_cam, axis=1, keepdims=True)
+    T_cell_cam = cell.world.T_cell_base[cell.station] @ np.asarray(capture.T_base_camera)
+    d = rays_cam @ T_cell_cam[:3, :3].T
+    o = np.broadcast_to(T_cell_cam[:3, 3], d.shape)
+    hits = cell.world.cast(np.ascontiguousarray(o), np.ascontiguousarray(d))
+    ok = (hits.geometry == 0) & np.isfinite(hits.t)
+    p_cell = o[ok] + hits.t[ok, None] * d[ok]
+    return transform_points(cell.world.T_base_cell(cell.station), p_cell)
+
+
+class TruthLog:
+    """Ground-truth contact after every control period (a ``SimRobot`` sync callback).
+
+    Attributes:
+        in_contact: Per period, the face touches the part.
+        normal_force_n: Per period, the true normal force [N].
+    """
+
+    def __init__(self, cell: SimCell) -> None:
+        self._pc = cell.physics
+        self.in_contact: list[bool] = []
+        self.normal_force_n: list[float] = []
+        cell.sim_robot.add_sync_callback(self._on_sync)
+
+    def _on_sync(self, state: RobotState) -> None:
+        cs = self._pc.contact_state()
+        self.in_contact.append(bool(cs.in_contact))
+        self.normal_force_n.append(float(cs.normal_force_n))
+
+
+def truth_metrics(
+    cell: SimCell,
+    telemetry: dict[str, Any],
+    truth: TruthLog,
+    roi_surface_base: F64 | None = None,
+) -> dict[str, float]:
+    """Acceptance numbers of a scan against the simulated ground truth.
+
+    Args:
+        cell: The cell the scan ran in.
+        telemetry: ``Recorder.telemetry()`` of the run (rows aligned with ``truth``).
+        truth: The ground-truth log recorded during the run.
+        roi_surface_base: True surface points (M, 3) of the planned ROI, for coverage.
+
+    Returns:
+        ``contact_held_fraction`` (of the scan path length, true contact at both ends of
+        each step), ``force_true_mean_n``/``force_true_std_n`` and ``force_ft_mean_n``/
+        ``force_ft_std_n`` over the scan stage, ``normal_error_true_deg_p95``/``_max``
+        (tool z against the true normal at the tcp), ``roi_covered_fraction`` (ROI
+        surface within half the probe face of the contact path) and
+        ``path_length_m``.
+    """
+    scan = np.asarray(telemetry["stage"]) == 3
+    n = len(scan)
+    ic = np.asarray(truth.in_contact[-n:], dtype=bool)
+    fn = np.asarray(truth.normal_force_n[-n:], dtype=np.float64)
+    T = np.asarray(telemetry["T_base_tcp"])
+    p = T[scan, :3, 3]
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    c = ic[scan]
+    both = c[1:] & c[:-1]
+    # Steps between scan rows of different stages (a transfer) are not path.
+    idx = np.flatnonzero(scan)
+    contiguous = np.diff(idx) == 1
+    total = float(seg[contiguous].sum())
+    held = float(seg[contiguous & both].sum())
+    z = T[scan, :3, 2]
+    nt = cell.true_normals_base(p)
+    err = np.degrees(np.arccos(np.clip(-(z * nt).sum(axis=1), -1.0, 1.0)))
+    f_ft = -np.asarray(telemetry["wrench"])[scan, 2]
+    out = {
+        "path_length_m": total,
+        "contact_held_fraction": held / total if total > 0 else float("nan"),
+        "force_true_mean_n": float(fn[scan].mean()),
+        "force_true_std_n": float(fn[scan].std()),
+        "force_ft_mean_n": float(f_ft.mean()),
+        "force_ft_std_n": float(f_ft.std()),
+        "normal_error_true_deg_p95": float(np.percentile(err, 95)),
+        "normal_error_true_deg_max": float(err.max()),
+    }
+    if roi_surface_base is not None and len(roi_surface_base):
+        from scipy.spatial import cKDTree
+
+        path = p[c]
+        d, _ = cKDTree(path).query(roi_surface_base)
+        half = 0.5 * float(min(cell.tool.probe_face_size))
+        out["roi_covered_fraction"] = float((d <= half).mean())
+        out["roi_points"] = float(len(roi_surface_base))
+    return out
+
+
 __all__ = [
     "Q_REF",
     "BlockedLasers",
     "ContactTruth",
+    "CouplantFilm",
     "CouplantModel",
     "Faults",
     "FaultyRobot",
-    "QuasiStaticRobot",
+    "PlannedRoi",
     "SimCell",
+    "TcpLaserArray",
+    "TriggeredUtProbe",
+    "TruthLog",
     "build_cell",
     "fire_batch",
     "make_T",
+    "plan_station_roi",
     "reference_configuration",
+    "roi_true_surface",
+    "start_configuration",
+    "truth_metrics",
     "truth_raster_plan",
 ]

@@ -6,6 +6,7 @@ robot's control period (:class:`ContactScanner`), the recording, and the scan ou
 directory (:func:`write_scan_dir`). Only ``backend.hardware`` Protocols are used.
 """
 
+from .acquisition import TriggeredProbe as TriggeredProbe
 from .errors import ControlError as ControlError
 from .errors import PlanFormatError as PlanFormatError
 from .errors import ProtectiveStopError as ProtectiveStopError

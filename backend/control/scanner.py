@@ -25,6 +25,7 @@ from backend.core.transforms import so3_log
 from backend.hardware import LaserArray, LaserReading, Robot, RobotState, UltrasonicProbe
 from backend.robot import UR10E, ik_tcp, load_tool_calibration, nearest_solution
 
+from .acquisition import TriggeredProbe
 from .errors import ControlError, ProtectiveStopError
 from .force import ForceGains, PIState, compliant_velocity, normal_force_n, pi_force_step
 from .orientation import (
@@ -162,6 +163,8 @@ class ContactScanner:
         self._last_fire: F64 | None = None
         self._cycles = 0
         self._laser: LaserReading | None = None
+        self._triggered = isinstance(probe, TriggeredProbe)
+        self._shots: list[tuple[float, int, int]] = []
 
     # --- public -----------------------------------------------------------------------
     def run(self, plan: ScanPlan) -> ScanResult:
@@ -186,9 +189,11 @@ class ContactScanner:
             self._safe_retract()
         except BaseException:
             self._safe_retract()
+            self._collect_shots()
             raise
         else:
             self._retract()
+        self._collect_shots()
         return ScanResult(
             recorder=self.rec,
             completed=reason is None,
@@ -284,7 +289,24 @@ class ContactScanner:
         ):
             return
         self._last_fire = p.copy()
-        self.rec.add_ascan(self.probe.fire(), t_s=s.t_s, waypoint=self._wp, segment=self._seg)
+        if self._triggered:
+            self.probe.trigger()  # type: ignore[attr-defined]
+            self._shots.append((s.t_s, self._wp, self._seg))
+        else:
+            self.rec.add_ascan(self.probe.fire(), t_s=s.t_s, waypoint=self._wp, segment=self._seg)
+
+    def _collect_shots(self) -> None:
+        """Read the acquisition buffer of a triggered probe into the recorder."""
+        if not self._triggered or not self._shots:
+            return
+        scans = self.probe.collect()  # type: ignore[union-attr]
+        if len(scans) != len(self._shots):
+            raise ControlError(
+                f"the probe returned {len(scans)} A-scans for {len(self._shots)} triggers"
+            )
+        for a, (t, wp, seg) in zip(scans, self._shots, strict=True):
+            self.rec.add_ascan(a, t_s=t, waypoint=wp, segment=seg)
+        self._shots = []
 
     # --- stages -----------------------------------------------------------------------
     def _target_pose(self, plan: ScanPlan, i: int, standoff: float) -> F64:

@@ -1,13 +1,23 @@
-"""The quasi-static scanning cell against its contact law and the shared laser model."""
+"""The MuJoCo scanning cell: protocols, press against the spring, lasers, couplant film, UT."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from backend.control import TriggeredProbe
 from backend.hardware import LaserArray, Robot, UltrasonicProbe
+from backend.ndt import front_wall
 from backend.robot import ik_tcp, nearest_solution
-from sim.cell import Q_REF, SimCell, build_cell, reference_configuration
+from sim.cell import (
+    Q_REF,
+    CouplantModel,
+    Faults,
+    FaultyRobot,
+    SimCell,
+    build_cell,
+    reference_configuration,
+)
 from sim.lasers import cast_lasers
 
 
@@ -17,11 +27,12 @@ def cell() -> SimCell:
 
 
 def _pose_over(cell: SimCell, depth_m: float, tilt_rad: float = 0.0) -> np.ndarray:
-    """tcp pose over the plate's top at (-0.3, -0.1) pressed ``depth_m`` below the surface."""
+    """tcp pose over the plate's top at (-0.3, -0.1), ``depth_m`` below the surface,
+    tilted about the part's x axis."""
     T_bp = cell.T_base_part
-    p = T_bp[:3, :3] @ np.array([-0.3, -0.1, depth_m * -1.0]) + T_bp[:3, 3]
+    p = T_bp[:3, :3] @ np.array([-0.3, -0.1, -depth_m]) + T_bp[:3, 3]
     c, s = np.cos(tilt_rad), np.sin(tilt_rad)
-    R = np.array([[1, 0, 0], [0, -c, -s], [0, s, -c]]) @ np.diag([1.0, 1.0, 1.0])
+    R = np.array([[1, 0, 0], [0, -c, -s], [0, s, -c]])
     T = np.eye(4)
     T[:3, :3] = T_bp[:3, :3] @ R
     T[:3, 3] = p
@@ -37,20 +48,30 @@ def test_cell_implements_the_protocols(cell: SimCell) -> None:
     assert isinstance(cell.robot, Robot)
     assert isinstance(cell.lasers, LaserArray)
     assert isinstance(cell.probe, UltrasonicProbe)
+    assert isinstance(cell.probe, TriggeredProbe)
+    assert type(cell.robot).__name__ == "SimRobot"  # MuJoCo contact, not a stand-in
     assert Q_REF.shape == (6,)
 
 
-@pytest.mark.parametrize("depth_mm", [-2.0, 0.0, 1.0, 3.0])
-def test_spring_force_follows_hooke(cell: SimCell, depth_mm: float) -> None:
-    _put(cell, _pose_over(cell, depth_mm * 1e-3))
-    s = cell.robot.state()
+@pytest.mark.parametrize("depth_mm", [-2.0, 1.0])
+def test_held_press_follows_the_spring(cell: SimCell, depth_mm: float) -> None:
+    """Arm moved to and held with the tcp ``depth_mm`` below the surface: the MuJoCo
+    contact carries the spring force k·c."""
+    T = _pose_over(cell, depth_mm * 1e-3)
+    _put(cell, _pose_over(cell, -0.01))
+    q = nearest_solution(ik_tcp(T, cell.tool).q[0], cell.robot.state().q)
+    q0 = cell.robot.state().q
+    for u in np.linspace(0.0, 1.0, 500):  # 1 s joint-space ramp, then hold 0.5 s
+        cell.robot.command_joint_positions(q0 + u * (q - q0))
+        s = cell.robot.sync()
+    for _ in range(250):
+        s = cell.robot.sync()
     truth = cell.contact()
-    # tcp at the surface = nominal 5 mm compression = 50 N; k = 10 N/mm.
-    expected = max(0.0, 10.0 * (5.0 + depth_mm))
-    assert truth.normal_force_n == pytest.approx(expected, abs=0.2)
-    assert -s.wrench_tcp[2] == pytest.approx(expected, abs=0.3)  # F/T, Fz < 0 when pressing
-    if expected > 0:
-        assert np.allclose(truth.normal_base, cell.T_base_part[:3, 2], atol=1e-6)
+    expected = 10.0 * (5.0 + depth_mm)  # tcp at the surface = 5 mm compression = 50 N
+    assert truth.in_contact
+    assert truth.normal_force_n == pytest.approx(expected, abs=1.0)
+    assert -s.wrench_tcp[2] == pytest.approx(expected, abs=1.0)  # F/T: Fz < 0 pressing
+    assert np.allclose(truth.normal_base, cell.T_base_part[:3, 2], atol=1e-3)
 
 
 def test_lasers_match_the_shared_laser_model(cell: SimCell) -> None:
@@ -70,13 +91,50 @@ def test_lasers_match_the_shared_laser_model(cell: SimCell) -> None:
     assert np.allclose(r.points_tcp, ref.points_tcp, atol=1e-4)
 
 
-def test_friction_opposes_sliding(cell: SimCell) -> None:
+def test_couplant_film_follows_tilt_force_and_roughness() -> None:
+    smooth = build_cell("cfrp_plate", 0, couplant=CouplantModel(roughness_rms_m=0.0))
+    m = CouplantModel()
+    flat = smooth.probe.film_at(_pose_over(smooth, 0.0))
+    # Flat face on a flat plate: the gel layer everywhere.
+    assert np.allclose(flat, m.gel_film_m, atol=1e-7)
+    # Tilted by θ the face rests on an edge; the centre stands off by ½·w·tan θ.
+    th = np.radians(1.5)
+    tilted = smooth.probe.film_at(_pose_over(smooth, 0.0, tilt_rad=th))
+    half_w = 0.5 * float(smooth.tool.probe_face_size[1])
+    assert np.mean(tilted) - m.gel_film_m == pytest.approx(half_w * np.tan(th), rel=0.05)
+    # More force squeezes the gel.
+    f40 = smooth.probe.film_at(_pose_over(smooth, 0.0), force_n=40.0)
+    f60 = smooth.probe.film_at(_pose_over(smooth, 0.0), force_n=60.0)
+    assert np.mean(f40 - f60) == pytest.approx(20.0 * m.per_newton_m, rel=1e-6)
+    # The roughness field has the configured RMS and zero mean.
+    rough = build_cell("cfrp_plate", 0)
+    assert rough.couplant is not None
+    pts = np.random.default_rng(0).uniform(-0.3, 0.3, (20000, 3))
+    r = rough.couplant.roughness_m(pts)
+    assert np.std(r) == pytest.approx(m.roughness_rms_m, rel=0.15)
+    assert abs(np.mean(r)) < 0.1 * m.roughness_rms_m
+
+
+def test_triggered_shots_equal_synchronous_shots(cell: SimCell) -> None:
     _put(cell, _pose_over(cell, 0.0))
-    v = np.array([0.03, 0.0, 0.0, 0.0, 0.0, 0.0])
-    cell.robot.command_tcp_velocity(v)
     for _ in range(100):
-        s = cell.robot.sync()
-    F_base = s.T_base_tcp[:3, :3] @ s.wrench_tcp[:3]
-    ft = F_base - (F_base @ cell.T_base_part[:3, 2]) * cell.T_base_part[:3, 2]
-    assert ft[0] < 0.0
-    assert np.linalg.norm(ft) / cell.contact().normal_force_n == pytest.approx(0.25, abs=0.02)
+        cell.robot.sync()
+    a = cell.probe.fire()
+    cell.probe.trigger()
+    cell.probe.trigger()
+    assert cell.probe.pending == 2
+    b = cell.probe.collect()
+    assert len(b) == 2 and cell.probe.pending == 0
+    fs = a.sample_rate_hz
+    t = front_wall(np.stack([a.samples, *(x.samples for x in b)]), sample_rate_hz=fs)
+    assert np.allclose(t.time_of_flight_s, t.time_of_flight_s[0], atol=2.0 / fs)
+    assert np.allclose(b[0].T_base_tcp, a.T_base_tcp)
+
+
+def test_force_spike_wraps_the_physics_robot() -> None:
+    c = build_cell("cfrp_plate", 0, faults=Faults(force_spike=(0.01, 0.01, 100.0)))
+    assert isinstance(c.robot, FaultyRobot)
+    assert callable(c.robot.pose_fn("tcp"))  # the SimRobot's hooks stay reachable
+    _put(c, _pose_over(c, -0.02))
+    f = [-c.robot.sync().wrench_tcp[2] for _ in range(12)]
+    assert min(f[5:9]) > 99.0 and abs(f[-1]) < 1.0 and abs(f[2]) < 1.0
