@@ -1,4 +1,4 @@
-"""`hullscan scan`: execute a plan as a contact scan in the simulated cell, write the scan dir."""
+"""`hullscan scan`: execute a plan as a contact scan in the simulated (MuJoCo) cell, write the scan dir."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def scan(
 
     from backend.control import ContactScanner, ControlError, ScanConfig, load_plan
     from backend.reconstruction import write_scan_dir
-    from sim.cell import build_cell
+    from sim.cell import build_cell, start_configuration
 
     try:
         p = load_plan(plan)
@@ -38,8 +38,7 @@ def scan(
         typer.echo("error: --speed must be in (0, 0.1] m/s", err=True)
         raise typer.Exit(code=2)
     cell = build_cell(scene, station, seed=seed)
-    if len(p.approach):
-        cell.reset_robot(p.approach[0])
+    cell.reset_robot(start_configuration(cell, p))
     with Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}")
     ) as bar:

@@ -1,4 +1,4 @@
-"""The ``scan`` job kind: execute a plan in the simulated cell and persist everything.
+"""The ``scan`` job kind: execute a plan in the simulated (MuJoCo) cell and persist everything.
 
 Params: scene, station, plan (artifact digest, plan id or file path), speed. Progress is
 ``waypoint i of N`` with the stage; live robot state is published as ``robot.state``
@@ -88,7 +88,7 @@ def _load_plan_json(ctx: JobContext, ref: str) -> tuple[dict[str, Any], str | No
 def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     """Execute a raster plan as a force-controlled contact scan in the simulated cell."""
     from backend.control import ContactScanner, ScanConfig, plan_from_dict
-    from sim.cell import Faults, build_cell
+    from sim.cell import Faults, build_cell, start_configuration
 
     ctx.report(0.01, stage="loading", message=params.scene)
     doc, plan_id = _load_plan_json(ctx, params.plan)
@@ -97,8 +97,7 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     if params.faults is not None:
         faults = Faults(tuple(params.faults.blocked_lasers), params.faults.force_spike)
     cell = build_cell(params.scene, params.station, seed=params.seed, faults=faults)
-    if len(plan.approach):
-        cell.reset_robot(plan.approach[0])
+    cell.reset_robot(start_configuration(cell, plan))
     last = [0.0]
 
     def on_state(s: Any, force_n: float) -> None:

@@ -1,4 +1,4 @@
-"""Shared scan runs (module-scoped: a closed-loop run costs seconds)."""
+"""Shared scan runs on the MuJoCo cell (module-scoped: a closed-loop run costs seconds)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from backend.control import ContactScanner, ScanConfig, ScanResult, plan_from_dict
-from sim.cell import ContactTruth, Faults, SimCell, build_cell, truth_raster_plan
+from sim.cell import Faults, SimCell, TruthLog, build_cell, start_configuration, truth_raster_plan
 
 
 @dataclass
@@ -16,7 +16,31 @@ class Run:
     cell: SimCell
     plan_doc: dict[str, Any]
     result: ScanResult
-    truth: list[ContactTruth]
+    truth: TruthLog
+
+
+def run_plan(
+    scene: str,
+    station: int,
+    doc: dict[str, Any],
+    *,
+    speed: float = 0.03,
+    faults: Faults | None = None,
+    ut_spacing: float = 0.003,
+    cell: SimCell | None = None,
+) -> Run:
+    """Execute a plan document in a fresh MuJoCo cell, logging the contact ground truth."""
+    cell = cell or build_cell(scene, station, faults=faults)
+    plan = plan_from_dict(doc)
+    cell.reset_robot(start_configuration(cell, plan))
+    truth = TruthLog(cell)
+    scanner = ContactScanner(
+        cell.robot,
+        cell.lasers,
+        cell.probe,
+        config=ScanConfig(speed_m_s=speed, ut_spacing_m=ut_spacing),
+    )
+    return Run(cell, doc, scanner.run(plan), truth)
 
 
 def run_scan(
@@ -37,19 +61,21 @@ def run_scan(
     doc = truth_raster_plan(
         cell, center_part=center, size_m=size, spacing_m=spacing, step_m=step, up_part=up
     )
-    plan = plan_from_dict(doc)
-    cell.reset_robot(plan.approach[0])
-    truth: list[ContactTruth] = []
-    scanner = ContactScanner(
-        cell.robot,
-        cell.lasers,
-        cell.probe,
-        config=ScanConfig(speed_m_s=speed, ut_spacing_m=ut_spacing),
-        on_state=lambda s, f: truth.append(cell.contact()),
-    )
-    return Run(cell, doc, scanner.run(plan), truth)
+    return run_plan(scene, station, doc, speed=speed, ut_spacing=ut_spacing, cell=cell)
 
 
 def scan_rows(run: Run) -> np.ndarray:
     tel = run.result.recorder.telemetry()
     return np.asarray(tel["stage"] == 3)
+
+
+def truth_contact(run: Run) -> np.ndarray:
+    """True contact (N,) per telemetry row."""
+    n = len(run.result.recorder)
+    return np.asarray(run.truth.in_contact[-n:], dtype=bool)
+
+
+def truth_force(run: Run) -> np.ndarray:
+    """True normal force (N,) [N] per telemetry row."""
+    n = len(run.result.recorder)
+    return np.asarray(run.truth.normal_force_n[-n:], dtype=np.float64)

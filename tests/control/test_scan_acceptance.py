@@ -1,84 +1,71 @@
-"""Acceptance against simulated ground truth (issue 5): hull ROI at 30 mm/s, CFRP C-scans, twin.
+"""Acceptance against simulated ground truth (issue 5) on the MuJoCo cell.
 
-The plans are ground-truth rasters (``sim.cell.truth_raster_plan``: a test fixture planned
-on the true surface), so what is measured is the controller, the recording and the maps.
+hull_section station 0: a simulated capture, an operator ROI of 0.3 × 0.15 m of surface and
+the real planner (``backend.planning.make_plan``) make the plan; it runs at 30 mm/s. The
+full 1.0 × 0.5 m ROI runs in ``bench/scan.py`` (too slow for the suite). cfrp_plate: the
+delaminations are scanned with ground-truth rasters (``sim.cell.truth_raster_plan``, a
+test fixture) centred on them; the C-scans are compared with their true footprints.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from backend.reconstruction import distance_to_mesh, write_scan_dir
+from sim.cell import plan_station_roi, roi_true_surface, truth_metrics
 from sim.structure import DefectKind
 
-from .conftest import Run, run_scan, scan_rows
+from .conftest import Run, run_plan, run_scan
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def hull(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, object]:
-    run = run_scan(
-        "hull_section", 0, center=[4.1, 2.0, -0.62], size=(0.24, 0.12), spacing=0.02, speed=0.03
-    )
+def hull(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Any, dict[str, float]]:
+    planned = plan_station_roi("hull_section", 0, (0.3, 0.15))
+    assert planned.plan["meta"]["n_rejected"] == 0
+    run = run_plan("hull_section", 0, planned.plan, speed=0.03)
     out = write_scan_dir(run.result, tmp_path_factory.mktemp("hull"))
-    return run, out
+    roi = roi_true_surface(run.cell, planned.capture, planned.roi_polygon_px)
+    m = truth_metrics(run.cell, run.result.recorder.telemetry(), run.truth, roi)
+    print("hull_section acceptance (0.3 x 0.15 m ROI, real planner):", m, out.summary)
+    return run, out, m
 
 
-def test_hull_contact_force_and_normality(hull: tuple[Run, object]) -> None:
-    run, out = hull
+def test_hull_contact_force_and_normality(hull: tuple[Run, Any, dict[str, float]]) -> None:
+    run, out, m = hull
     r = run.result
     assert r.completed and r.reached.all()
-    tel = r.recorder.telemetry()
-    m = scan_rows(run)
-    p = tel["T_base_tcp"][m, :3, 3]
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    truth_contact = np.array([t.in_contact for t in run.truth])[m]
-    held = seg[truth_contact[1:] & truth_contact[:-1]].sum() / seg.sum()
-    assert held >= 0.98
-    f = -tel["wrench"][m, 2]
-    assert abs(f.mean() - 50.0) <= 1.0 and f.std() <= 5.0
-    z = tel["T_base_tcp"][m, :3, 2]
-    n_true = run.cell.true_normals_base(p)
-    err = np.degrees(np.arccos(np.clip(-(z * n_true).sum(axis=1), -1.0, 1.0)))
-    assert np.percentile(err, 95) <= 3.0
-    assert out.summary["probe_offset_std_mm"] <= 0.5  # type: ignore[attr-defined]
+    assert m["path_length_m"] > 2.0
+    assert m["contact_held_fraction"] >= 0.98
+    assert abs(m["force_true_mean_n"] - 50.0) <= 1.0 and m["force_true_std_n"] <= 5.0
+    assert abs(m["force_ft_mean_n"] - 50.0) <= 1.0 and m["force_ft_std_n"] <= 5.0
+    assert m["normal_error_true_deg_p95"] <= 3.0
+    assert 0.0 < out.summary["probe_offset_std_mm"] <= 0.5
 
 
-def test_hull_roi_coverage(hull: tuple[Run, object]) -> None:
-    run, _ = hull
-    cell = run.cell
-    tel = run.result.recorder.telemetry()
-    path = tel["T_base_tcp"][scan_rows(run) & tel["contact"], :3, 3]
-    part = cell.world.part
-    roi = run.plan_doc["roi"]
-    T_pf = np.asarray(roi["T_part_frame"])
-    a, b = roi["size_m"]
-    g = np.stack(np.meshgrid(np.linspace(-a / 2, a / 2, 49), np.linspace(-b / 2, b / 2, 25)), -1)
-    truth_base = cell.to_part(np.zeros((0, 3)))  # shape check of the helper
-    assert truth_base.shape == (0, 3)
-    pts_part = part.lift(T_pf, g.reshape(-1, 2))
-    T_bp = cell.T_base_part
-    pts = pts_part @ T_bp[:3, :3].T + T_bp[:3, 3]
-    d, _ = cKDTree(path).query(pts)
-    half_face = 0.5 * float(min(cell.tool.probe_face_size))
-    assert (d <= half_face).mean() >= 0.97
+def test_hull_roi_coverage(hull: tuple[Run, Any, dict[str, float]]) -> None:
+    _, _, m = hull
+    assert m["roi_points"] > 1000
+    assert m["roi_covered_fraction"] >= 0.97
 
 
-def test_hull_twin_matches_true_surface(hull: tuple[Run, object]) -> None:
-    run, out = hull
-    twin = out.twin  # type: ignore[attr-defined]
+def test_hull_twin_matches_true_surface(hull: tuple[Run, Any, dict[str, float]]) -> None:
+    run, out, _ = hull
+    twin = out.twin
     assert twin is not None
     scanned = twin.layers["scanned"] > 0.5
     assert scanned.sum() > 200
     d = distance_to_mesh(np.asarray(twin.mesh.vertices)[scanned], run.cell.mesh_base)
-    assert np.sqrt(np.mean(d**2)) <= 0.5e-3
+    rms = float(np.sqrt(np.mean(d**2)))
+    print(f"twin RMS {rms * 1e3:.3f} mm over {scanned.sum()} vertices")
+    assert rms <= 0.5e-3
     for name in ("twin.ply", "twin.glb", "telemetry.npz", "summary.json", "friction.png"):
-        assert Path(out.files[name]).stat().st_size > 0  # type: ignore[attr-defined]
+        assert Path(out.files[name]).stat().st_size > 0
 
 
 def _truth_mask(run: Run, out: object, kind_index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -113,9 +100,11 @@ def test_cfrp_delaminations_and_struts_in_cscan(
     found = measured & (amp > 0.5 * np.nanmax(amp))
     t = measured & truth
     iou = (found & t).sum() / (found | t).sum()
+    print(f"cfrp_plate station {station} delamination {defect}: IoU {iou:.3f}")
     assert iou >= 0.5, f"IoU {iou:.2f}"
     # Struts: the bonded strut takes sound out of the back-wall echo.
     clear = measured & ~truth & np.isfinite(bw)
     on, off = bw[clear & strut], bw[clear & ~strut]
     assert on.size > 20 and off.size > 20
+    print(f"strut back-wall median {np.median(on):.3f} vs {np.median(off):.3f} elsewhere")
     assert np.median(on) < 0.7 * np.median(off)

@@ -1,4 +1,4 @@
-"""Faults: a blocked laser holds the orientation; a force spike stops, retracts, keeps data."""
+"""Faults on the MuJoCo cell: a blocked laser holds the orientation; a force spike stops, retracts, keeps data."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from sim.cell import Faults
 
-from .conftest import run_scan, scan_rows
+from .conftest import run_scan, scan_rows, truth_contact
 
 
 def test_blocked_laser_holds_orientation_and_scan_continues() -> None:
@@ -52,5 +52,5 @@ def test_force_spike_stops_retracts_and_keeps_data() -> None:
     z = tel["T_base_tcp"][i_stop, :3, 2]
     p_end = tel["T_base_tcp"][-1, :3, 3]
     assert (p_stop - p_end) @ z > 0.045  # retracted ~50 mm along the normal
-    assert not run.truth[-1].in_contact
+    assert not truth_contact(run)[-1]
     assert np.abs(tel["q"][-1] - tel["q"][-2]).max() < 1e-5  # at rest

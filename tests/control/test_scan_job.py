@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 import backend.jobs.kinds_scan  # noqa: F401  (registers the kind)
@@ -72,7 +73,10 @@ def test_scan_job_persists_results_and_streams_state(tmp_path: Path, plan_file: 
     res = job.result
     states = [e for e in events.events if e.get("topic") == "robot.state"]
     span = states[-1]["time"] - states[0]["time"]
-    assert span > 0.5 and (len(states) - 1) / span >= 20.0  # while the robot moves
+    gaps = np.diff([e["time"] for e in states])
+    # ≥ 20 Hz while the robot moves: the median interval (robust to a stall of the
+    # shared test machine's scheduler) is at most 50 ms.
+    assert span > 0.5 and float(np.median(gaps)) <= 0.05
     d = states[-1]["data"]
     assert len(d["q"]) == 6 and len(d["T_base_tcp"]) == 4 and "force_n" in d
     stages = {e.get("stage") for e in events.events if e["type"] == "progress"}

@@ -1,11 +1,11 @@
-"""Closed loop on the flat CFRP plate: couple → 50 N → traverse lines → telemetry."""
+"""Closed loop on the flat CFRP plate (MuJoCo cell): couple → 50 N → traverse lines → telemetry."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from .conftest import Run, run_scan, scan_rows
+from .conftest import Run, run_scan, scan_rows, truth_contact, truth_force
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +22,9 @@ def test_plate_scan_completes_and_holds_the_force(plate: Run) -> None:
     f = -tel["wrench"][m, 2]
     assert abs(f.mean() - 50.0) < 1.0
     assert f.std() < 2.0
-    truth_f = np.array([t.normal_force_n for t in plate.truth])[m]
+    truth_f = truth_force(plate)[m]
     assert abs(truth_f.mean() - 50.0) < 1.0  # the ground truth agrees with the F/T
-    assert tel["contact"][m].all()
+    assert tel["contact"][m].all() and truth_contact(plate)[m].all()
 
 
 def test_plate_path_follows_the_waypoints(plate: Run) -> None:
