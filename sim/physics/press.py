@@ -66,6 +66,7 @@ class PressLog:
         normal_force_n: Ground-truth normal force (T,) [N].
         tcp_base: TCP positions (T, 3) [m].
         touched_at_s: Time the guard tripped [s] (NaN if never).
+        q: Joint positions (T, 6) [rad] after each period (None if not recorded).
     """
 
     t_s: F64
@@ -73,6 +74,7 @@ class PressLog:
     normal_force_n: F64
     tcp_base: F64
     touched_at_s: float
+    q: F64 | None = None
 
 
 def press_and_slide(
@@ -110,6 +112,7 @@ def press_and_slide(
     W = np.zeros((n, 6))
     fn = np.zeros(n)
     P = np.zeros((n, 3))
+    Q = np.zeros((n, 6))
     touched_at = math.nan
     integ = 0.0
     contacts = robot.cell.contacts
@@ -135,4 +138,5 @@ def press_and_slide(
         W[k] = state.wrench_tcp
         fn[k] = contacts.normal_force_n
         P[k] = state.T_base_tcp[:3, 3]
-    return PressLog(t, W, fn, P, float(touched_at))
+        Q[k] = state.q
+    return PressLog(t, W, fn, P, float(touched_at), Q)

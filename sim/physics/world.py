@@ -194,8 +194,9 @@ class PhysicsCell:
         """Step the physics for ``duration_s`` with the arm moving from ``q0`` at ``qd``.
 
         The whole interval is one ``mj_step(model, data, nstep)`` call: the arm joints'
-        huge armature keeps them on ``q0 + qd·t`` to < 1e-12 rad over a control period;
-        at the end they are set exactly to ``q1`` and the kinematics refreshed.
+        1e4 armature keeps them on ``q0 + qd·t`` to ~1e-8 rad over a control period (the
+        contact, gravity and bias torques barely accelerate them); at the end they are set
+        exactly to ``q1`` and the kinematics refreshed.
 
         Args:
             q0: Arm joint positions (6,) at the start [rad].
