@@ -733,8 +733,8 @@ def roi_true_surface(cell: SimCell, capture: Any, polygon_px: F64, stride_px: in
     K = np.asarray(capture.K, dtype=np.float64)
     H, W = capture.depth_m.shape
     mask = Roi((np.asarray(polygon_px, dtype=np.float64),)).mask(W, H)
-    v, u = np.nonzero(mask[::stride_px, ::stride_px])
-    u, v = u * stride_px + 0.5, v * stride_px + 0.5
+    vi, ui = np.nonzero(mask[::stride_px, ::stride_px])
+    u, v = ui * stride_px + 0.5, vi * stride_px + 0.5
     rays_cam = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))])
     rays_cam /= np.linalg.norm(rays_cam, axis=1, keepdims=True)
     T_cell_cam = cell.world.T_cell_base[cell.station] @ np.asarray(capture.T_base_camera)

@@ -44,7 +44,7 @@ class PIState:
 
 def normal_force_n(wrench_tcp: ArrayLike) -> float:
     """Pressing force [N] (> 0 in contact) from a tcp-frame wrench (6,): ``−Fz``."""
-    return -float(np.asarray(wrench_tcp, dtype=np.float64)[2])
+    return -float(wrench_tcp[2])  # type: ignore[index,arg-type]
 
 
 def pi_force_step(
@@ -60,9 +60,9 @@ def pi_force_step(
     """
     err = gains.target_n - force_n
     lim = gains.integral_limit_n_s
-    integral = float(np.clip(state.integral_n_s + err * dt_s, -lim, lim))
+    integral = min(max(state.integral_n_s + err * dt_s, -lim), lim)
     v = gains.kp_m_s_per_n * err + gains.ki_m_s2_per_n * integral
-    v = float(np.clip(v, -gains.max_speed_m_s, gains.max_speed_m_s))
+    v = min(max(v, -gains.max_speed_m_s), gains.max_speed_m_s)
     return v, PIState(integral)
 
 

@@ -8,6 +8,8 @@ turns the tool's z onto the plane's inward normal with the least motion is the t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -39,7 +41,7 @@ def laser_plane_normal_tcp(points_tcp: ArrayLike) -> F64 | None:
     if p.shape != (3, 3) or not np.all(np.isfinite(p)):
         return None
     n = cross3(p[1] - p[0], p[2] - p[0])
-    norm = float(np.linalg.norm(n))
+    norm = math.sqrt(float(np.dot(n, n)))
     if norm < 1e-9:
         return None
     n /= norm
@@ -53,7 +55,7 @@ def minimal_rotation(a: ArrayLike, b: ArrayLike) -> F64:
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     axis = np.cross(a, b)
-    s = float(np.linalg.norm(axis))
+    s = math.sqrt(float(np.dot(axis, axis)))
     c = float(np.clip(np.dot(a, b), -1.0, 1.0))
     if s < 1e-12:
         if c > 0.0:

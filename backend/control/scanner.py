@@ -13,6 +13,7 @@ the run with its reason; the data recorded so far is kept.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -246,7 +247,7 @@ class ContactScanner:
                 force_n=f,
                 q=s.q,
                 qd=s.qd,
-                tcp_speed_m_s=float(np.linalg.norm(v)),
+                tcp_speed_m_s=math.sqrt(float(np.dot(v, v))),
                 lost_for_s=self._lost_s,
                 limits=lim,
             )
@@ -285,7 +286,7 @@ class ContactScanner:
         p = s.T_base_tcp[:3, 3]
         if (
             self._last_fire is not None
-            and np.linalg.norm(p - self._last_fire) < self.cfg.ut_spacing_m
+            and float(np.dot(p - self._last_fire, p - self._last_fire)) < self.cfg.ut_spacing_m**2
         ):
             return
         self._last_fire = p.copy()
@@ -381,7 +382,7 @@ class ContactScanner:
             if np.linalg.norm(dp) < 2e-4 and np.linalg.norm(w) < 2e-3:
                 return
             v = 5.0 * dp
-            vn = float(np.linalg.norm(v))
+            vn = math.sqrt(float(np.dot(v, v)))
             if vn > self.cfg.free_speed_m_s:
                 v *= self.cfg.free_speed_m_s / vn
             wr = 5.0 * w

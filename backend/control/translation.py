@@ -8,6 +8,7 @@ slowed when the remaining in-plane distance would be covered within one loop.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -54,7 +55,7 @@ def tangent_velocity(
         loop_mean_s: Mean loop time t̄ [s].
     """
     dp = project_tangent(np.asarray(p_waypoint) - np.asarray(p_tcp), R_base_tcp)
-    t = float(np.linalg.norm(dp))
+    t = math.sqrt(float(np.dot(dp, dp)))
     if t < 1e-12:
         return TangentStep(np.zeros(3), t)
     s_c = min(t / max(loop_mean_s, 1e-6), speed_m_s)
@@ -67,7 +68,7 @@ def along_track_distance(p_tcp: ArrayLike, p_waypoint: ArrayLike, velocity: Arra
     Returns inf for a zero velocity (no direction yet).
     """
     v = np.asarray(velocity, dtype=np.float64)
-    n = float(np.linalg.norm(v))
+    n = math.sqrt(float(np.dot(v, v)))
     if n < 1e-12:
         return float("inf")
     return float(np.dot(np.asarray(p_waypoint) - np.asarray(p_tcp), v) / n)
