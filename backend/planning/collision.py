@@ -2,12 +2,18 @@
 
 Three stages, each run only on what the previous could not clear:
 
-1. each primitive's bounding sphere against a Euclidean distance field of the cloud
-   (``scipy.ndimage.distance_transform_edt`` on a voxel grid), as a *lower bound* on
-   the true distance to the nearest cloud point;
-2. the primitive's cover spheres against the same bound;
-3. exact point-to-primitive distances for the cloud points (voxel centres of a fine
-   grid, the grid's half-diagonal added to the margin) near each sphere still in doubt.
+1. each primitive's bounding sphere against a distance field of the cloud (a voxel
+   grid holding, near the cloud, the exact distance from each voxel centre to the
+   nearest cloud point, elsewhere ``scipy.ndimage.distance_transform_edt`` bounds), as a
+   *lower bound* on the true distance to the nearest cloud point (1-Lipschitz:
+   ``d(x) ≥ d(c) − |x − c|``);
+2. the primitive's cover spheres against the same bounds (an upper bound inside the
+   primitive's inner ball is a certain collision);
+3. for spheres still in doubt the exact nearest cloud point (k-d tree, all spheres of
+   a batch in one query), then exact point-to-primitive distances for the cloud points
+   near the few spheres whose nearest point falls between the primitive's inner ball
+   and its cover sphere. The cloud is represented by the centres of a fine voxel grid,
+   the grid's half-diagonal added to the margin.
 
 Because the bounds only ever under-estimate distances and the spheres contain their
 primitives, no configuration within ``margin_m`` of the cloud is passed as free.
@@ -36,68 +42,90 @@ from .geometry import (
     SphereModel,
     build_sphere_model,
     frame_poses,
-    transform_local,
+    frames_fast,
+    points_in_frame,
 )
 
 F64 = NDArray[np.float64]
 SQRT3_2 = float(np.sqrt(3.0) / 2.0)
+WORKERS = 1
+"""Threads of the k-d tree queries (1: the batches are small and the cores shared)."""
 
 
 @dataclass(frozen=True)
 class DistanceField:
-    """Lower bound of the distance to a point set, on a voxel grid.
+    """Bounds of the distance to a point set, on a voxel grid.
 
     Attributes:
         origin: (3,) corner of voxel (0, 0, 0) in the base frame [m].
         voxel_m: Voxel edge [m].
-        dist: (nx, ny, nz) distance from each voxel centre to the nearest occupied
-            voxel centre [m].
+        lower: (nx, ny, nz) lower bound of the distance from each voxel centre to the
+            point set [m] (exact within ``band_m`` of it).
+        upper: (nx, ny, nz) upper bound of the same distance [m].
         lo: (3,) lower corner of the points' bounding box [m].
         hi: (3,) upper corner of the points' bounding box [m].
+        band_m: Voxel centres this close to the points hold exact distances [m].
     """
 
     origin: F64
     voxel_m: float
-    dist: NDArray[np.float32]
+    lower: NDArray[np.float32]
+    upper: NDArray[np.float32]
     lo: F64
     hi: F64
+    band_m: float = 0.0
 
-    def lower_bound(self, x: F64) -> F64:
-        """(...,) a lower bound of the distance [m] from points (..., 3) to the point set.
+    @property
+    def dist(self) -> NDArray[np.float32]:
+        return self.lower
 
-        Inside the grid: EDT(c) − |x − c| − h·√3/2 for the voxel centre c of x (both the
-        query and each point sit within half a voxel diagonal of their centres); always
-        at least the distance to the points' bounding box.
+    def bounds(self, x: F64) -> tuple[F64, F64]:
+        """Lower and upper bounds (...,) of the distance [m] from points (..., 3) to the set.
+
+        ``lower(c) − |x − c|`` and ``upper(c) + |x − c|`` for the voxel centre c of x
+        (the nearest boundary voxel outside the grid; the distance is 1-Lipschitz, so any
+        c gives valid bounds); the lower bound never below the distance to the points'
+        bounding box.
         """
         h = self.voxel_m
-        box = np.linalg.norm(np.maximum(np.maximum(self.lo - x, x - self.hi), 0.0), axis=-1)
-        ijk = np.floor((x - self.origin) / h).astype(np.int64)
-        shape = np.array(self.dist.shape)
-        inside = np.all((ijk >= 0) & (ijk < shape), axis=-1)
-        ijk = np.clip(ijk, 0, shape - 1)
-        c = self.origin + (ijk + 0.5) * h
-        edt = self.dist[ijk[..., 0], ijk[..., 1], ijk[..., 2]]
-        lb = edt - np.linalg.norm(x - c, axis=-1) - SQRT3_2 * h
-        return np.where(inside, np.maximum(lb, box), box)
+        shape = self.lower.shape
+        f = (x - self.origin) * (1.0 / h)
+        g = np.clip(f, 0.0, np.array(shape, dtype=np.float64) - 1e-9)
+        ijk = g.astype(np.int64)  # floor: g >= 0
+        # any voxel centre c bounds the distance at x (Lipschitz); outside the grid c is
+        # the nearest boundary voxel's
+        o = f - ijk - 0.5
+        off = np.sqrt(np.einsum("...i,...i->...", o, o)) * h
+        flat = (ijk[..., 0] * shape[1] + ijk[..., 1]) * shape[2] + ijk[..., 2]
+        lb = self.lower.ravel()[flat] - off
+        ub = self.upper.ravel()[flat] + off
+        e = np.maximum(np.maximum(self.lo - x, x - self.hi), 0.0)
+        box = np.sqrt(np.einsum("...i,...i->...", e, e))
+        return np.maximum(lb, box), ub
+
+    def lower_bound(self, x: F64) -> F64:
+        """(...,) a lower bound of the distance [m] from points (..., 3) to the point set."""
+        return self.bounds(x)[0]
 
     def upper_bound(self, x: F64) -> F64:
-        """(...,) an upper bound of the distance [m] from points (..., 3) to the point set
-        (inf outside the grid)."""
-        h = self.voxel_m
-        ijk = np.floor((x - self.origin) / h).astype(np.int64)
-        shape = np.array(self.dist.shape)
-        inside = np.all((ijk >= 0) & (ijk < shape), axis=-1)
-        ijk = np.clip(ijk, 0, shape - 1)
-        c = self.origin + (ijk + 0.5) * h
-        edt = self.dist[ijk[..., 0], ijk[..., 1], ijk[..., 2]]
-        ub = edt + np.linalg.norm(x - c, axis=-1) + SQRT3_2 * h
-        return np.where(inside, ub, np.inf)
+        """(...,) an upper bound of the distance [m] from points (..., 3) to the point set."""
+        return self.bounds(x)[1]
 
 
 def build_distance_field(
-    points: ArrayLike, *, voxel_m: float = 0.01, pad_m: float = 0.15
+    points: ArrayLike,
+    *,
+    voxel_m: float = 0.01,
+    pad_m: float = 0.15,
+    band_m: float = 0.0,
+    tree: cKDTree | None = None,
 ) -> DistanceField:
-    """Distance field of a point set (N, 3) on a grid covering its box plus ``pad_m``."""
+    """Distance field of a point set (N, 3) on a grid covering its box plus ``pad_m``.
+
+    Voxel centres within ``band_m`` (by the voxel EDT) get their exact distance to the
+    points from a k-d tree; elsewhere the EDT between occupied voxel centres ± the
+    half-diagonal bounds it.
+    """
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if P.shape[0] == 0:
         raise PlanInputError("the environment cloud is empty", field="cloud")
@@ -107,8 +135,19 @@ def build_distance_field(
     occ = np.zeros(tuple(shape), dtype=bool)
     ijk = np.floor((P - origin) / voxel_m).astype(np.int64)
     occ[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-    dist = distance_transform_edt(~occ, sampling=voxel_m).astype(np.float32)
-    return DistanceField(origin, voxel_m, dist, lo, hi)
+    edt = distance_transform_edt(~occ, sampling=voxel_m).astype(np.float32)
+    slack = np.float32(SQRT3_2 * voxel_m)
+    lower = np.maximum(edt - slack, 0.0)
+    upper = edt + slack
+    if band_m > 0:
+        near = np.nonzero((edt <= band_m).ravel())[0]
+        centres = origin + (np.stack(np.unravel_index(near, edt.shape), axis=1) + 0.5) * voxel_m
+        t = tree if tree is not None else cKDTree(P)
+        d, _ = t.query(centres, k=1, distance_upper_bound=float(band_m + voxel_m), workers=WORKERS)
+        d = np.minimum(d, upper.ravel()[near])
+        lower.ravel()[near] = d
+        upper.ravel()[near] = d
+    return DistanceField(origin, voxel_m, lower, upper, lo, hi, float(band_m))
 
 
 class CollisionResult(NamedTuple):
@@ -137,7 +176,8 @@ class CollisionChecker:
         self_margin_m: Safety margin between robot bodies [m].
         voxel_m: Distance-field voxel [m].
         exact_voxel_m: Voxel of the point set used by the exact stage [m]; its
-            half-diagonal is added to the margin there (conservative).
+            half-diagonal is added to the margin everywhere (conservative).
+        band_m: Voxel centres this close to the cloud hold exact distances [m].
         patch_radius_m: Cloud points this close to the contact waypoint are ignored for
             tool bodies when a patch centre is given [m].
         reach_m: Cloud points farther than this from the base cannot be touched and are
@@ -154,6 +194,7 @@ class CollisionChecker:
         self_margin_m: float = 0.005,
         voxel_m: float = 0.01,
         exact_voxel_m: float = 0.003,
+        band_m: float = 0.03,
         patch_radius_m: float = 0.035,
         reach_m: float = 1.75,
     ) -> None:
@@ -166,97 +207,212 @@ class CollisionChecker:
         self.self_margin_m = float(self_margin_m)
         self.patch_radius_m = float(patch_radius_m)
         P = np.asarray(env_points, dtype=np.float64).reshape(-1, 3)
-        P = P[np.linalg.norm(P, axis=1) < reach_m]
+        P = P[np.einsum("ij,ij->i", P, P) < reach_m * reach_m]
         if P.shape[0] == 0:
             P = np.array([[1e3, 1e3, 1e3]])  # nothing within reach: a far sentinel
-        pad = float(self.model.bound_radius.max()) + margin_m + 2 * voxel_m
-        self.field = build_distance_field(P, voxel_m=voxel_m, pad_m=pad)
         ijk = np.floor(P / exact_voxel_m).astype(np.int64)
         base = ijk.min(axis=0)
         ijk -= base
         dims = ijk.max(axis=0) + 1
-        flat = np.unique((ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2])
-        cells = np.stack(np.unravel_index(flat, tuple(dims)), axis=1) + base
+        occ = np.zeros(int(np.prod(dims)), dtype=bool)
+        occ[(ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]] = True
+        cells = np.stack(np.unravel_index(np.flatnonzero(occ), tuple(dims)), axis=1) + base
         self.exact_points = (cells + 0.5) * exact_voxel_m
         self.exact_slack = SQRT3_2 * exact_voxel_m
         self._tree = cKDTree(self.exact_points)
-        self._fcl: Any = None
         m = self.model
+        # Far from the cloud the bounds come from the box; pad the grid for the cover spheres.
+        pad = float(m.radius.max()) + margin_m + self.exact_slack + 2 * voxel_m
+        self.field = build_distance_field(
+            self.exact_points, voxel_m=voxel_m, pad_m=pad, band_m=band_m, tree=self._tree
+        )
+        self._fcl: Any = None
+        prims_ = m.primitives
         # The base link never moves: whatever it stands on (floor, pedestal) it touches in
         # every configuration, so it takes part in self-collision only.
-        self._arm_prims = np.array([not p.is_tool and p.frame != 0 for p in m.primitives])
-        self._env_prims = np.array([p.frame != 0 for p in m.primitives])
-        prims_ = m.primitives
-        self._prim_spheres = [np.nonzero(m.prim == k)[0] for k in range(len(prims_))]
         self._tool_prims = np.array([p.is_tool for p in prims_])
+        self._arm_prims = np.array([not p.is_tool and p.frame != 0 for p in prims_])
+        self._env_prims = np.array([p.frame != 0 for p in prims_])
+        self._prim_spheres = [np.nonzero((m.prim == k) & ~m.contact)[0] for k in range(len(prims_))]
+        self._patch_spheres = [
+            np.nonzero((m.prim == k) & m.contact)[0] if m.contact[m.prim == k].any() else s_
+            for k, s_ in enumerate(self._prim_spheres)
+        ]
+        self._prim_frame = np.array([p.frame for p in prims_])
         self._prim_geom = {
-            "frame": np.array([p.frame for p in prims_]),
+            "frame": self._prim_frame,
             "T": np.stack([p.T_frame_prim for p in prims_]),
             "capsule": np.array([p.kind == "capsule" for p in prims_]),
             "half_length": np.array([p.half_length for p in prims_]),
             "radius": np.array([p.radius for p in prims_]),
             "half_extents": np.stack([p.half_extents for p in prims_]),
         }
-        self.stats = {"configs": 0, "stage2": 0, "stage3_spheres": 0, "self_exact": 0}
+        caps = np.nonzero(self._prim_geom["capsule"])[0]
+        self._caps = caps
+        self._cap_col = np.full(len(prims_), -1)
+        self._cap_col[caps] = np.arange(caps.size)
+        ends = []
+        for k in caps:
+            T = prims_[k].T_frame_prim
+            h = prims_[k].half_length
+            ends.append([T[:3, 3] - h * T[:3, 2], T[:3, 3] + h * T[:3, 2]])
+        self._cap_ends_local = np.array(ends)  # (C, 2, 3) in the capsule's frame
+        pairs = m.self_pairs
+        cc = self._prim_geom["capsule"][pairs[:, 0]] & self._prim_geom["capsule"][pairs[:, 1]]
+        self._pairs_cc = pairs[cc]
+        cb = pairs[~cc]
+        # capsule first, box second
+        swap = ~self._prim_geom["capsule"][cb[:, 0]]
+        cb[swap] = cb[swap][:, ::-1]
+        self._pairs_cb = cb
+        self._cb_caps = np.unique(cb[:, 0])
+        self._cb_boxes = {int(a): cb[cb[:, 0] == a, 1] for a in self._cb_caps}
+        tool_ids = np.nonzero(self._tool_prims)[0]
+        if not np.all(self._prim_frame[cb[:, 1]] == FLANGE):
+            raise PlanInputError("self-collision boxes must be tool bodies", field="tool")
+        tc = m.bound_center[tool_ids].mean(axis=0) if tool_ids.size else np.zeros(3)
+        self._tool_center = tc
+        self._tool_radius = (
+            float(
+                np.max(
+                    np.linalg.norm(m.bound_center[tool_ids] - tc, axis=1) + m.bound_radius[tool_ids]
+                )
+            )
+            if tool_ids.size
+            else 0.0
+        )
+        self.stats = {
+            "configs": 0,
+            "stage2": 0,
+            "stage3_spheres": 0,
+            "stage3_exact_spheres": 0,
+            "self_exact": 0,
+        }
 
     @property
     def body_names(self) -> tuple[str, ...]:
         return self.model.names
 
+    # -- geometry of a batch -----------------------------------------------------------
+    def _bound_centres(self, T: F64, prims: NDArray[np.int64]) -> F64:
+        """(N, len(prims), 3) bounding-sphere centres of primitives."""
+        m = self.model
+        out = np.empty((T.shape[1], prims.size, 3))
+        pf = self._prim_frame[prims]
+        for f in np.unique(pf):
+            sel = pf == f
+            out[:, sel] = points_in_frame(T[f], m.bound_center[prims[sel]])
+        return out
+
     # -- environment ------------------------------------------------------------------
     def _env(
-        self, T: F64, prim_mask: NDArray[np.bool_], patch: F64 | None
+        self,
+        T: F64,
+        prim_mask: NDArray[np.bool_],
+        patch: F64 | None,
+        bc_all: F64 | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         m = self.model
-        n = T.shape[0]
+        n = T.shape[1]
         prims = np.nonzero(prim_mask)[0]
-        pf = np.array([m.primitives[k].frame for k in prims])
-        bc = transform_local(T, pf, m.bound_center[prims])  # (n, P, 3)
-        thr = m.bound_radius[prims] + self.margin_m
-        doubt = self.field.lower_bound(bc) <= thr
+        slack = self.exact_slack
+        margin = self.margin_m + slack
+        bc = bc_all[:, prims] if bc_all is not None else self._bound_centres(T, prims)
+        lb1, _ = self.field.bounds(bc)
+        doubt = lb1 <= m.bound_radius[prims] + margin
         use_patch = patch is not None and self.patch_radius_m > 0
         collides = np.zeros(n, dtype=bool)
         body = np.full(n, -1, dtype=np.int64)
         if not doubt.any():
             return collides, body
-        # stage 2: the cover spheres of primitives in doubt
-        sph = np.nonzero(np.isin(m.prim, prims[doubt.any(axis=0)]))[0]
-        owner_col = np.searchsorted(prims, m.prim[sph])
-        cs = transform_local(T, m.frame[sph], m.center_local[sph])  # (n, S, 3)
-        sel = doubt[:, owner_col]
-        ci, si = np.nonzero(sel)
-        self.stats["stage2"] += int(np.unique(ci).size)
-        c = cs[ci, si]
-        r = m.radius[sph[si]]
-        lb = self.field.lower_bound(c)
-        # Spheres the field clears are free even counting the patch; those it cannot
-        # clear go to the exact stage, which leaves the patch out.
-        flag = lb <= r + self.margin_m
-        owner_all = m.prim[sph[si]]
-        # A cloud point inside the ball the primitive contains about the centre is a
-        # certain collision (not for tool bodies when a contact patch is left out).
-        sure = flag & (self.field.upper_bound(c) <= m.inner_radius[sph[si]] + self.margin_m)
-        if use_patch:
-            sure &= ~self._tool_prims[owner_all]
-        collides[ci[sure]] = True
-        body[ci[sure]] = owner_all[sure]
-        flag &= ~collides[ci]
-        ci, si, c, r, lb = ci[flag], si[flag], c[flag], r[flag], lb[flag]
+        self.stats["stage2"] += int(doubt.any(axis=1).sum())
+        # stage 2: the cover spheres of every (configuration, primitive) in doubt
+        cand: list[tuple[Any, ...]] = []
+        for col in np.nonzero(doubt.any(axis=0))[0]:
+            k = int(prims[col])
+            rows = np.nonzero(doubt[:, col] & ~collides)[0]
+            if rows.size == 0:
+                continue
+            patched = use_patch and m.primitives[k].is_tool
+            sph = self._patch_spheres[k] if patched else self._prim_spheres[k]
+            c = points_in_frame(T[self._prim_frame[k]][rows], m.center_local[sph])  # (r, s, 3)
+            lb, ub = self.field.bounds(c)
+            reach = m.radius[sph] + margin
+            flag = lb <= reach
+            if not patched:
+                # a cloud point inside the primitive's inner ball: certain collision
+                sure = (ub + slack <= m.inner_radius[sph] + self.margin_m).any(axis=1)
+                collides[rows[sure]] = True
+                body[rows[sure]] = k
+                flag &= ~sure[:, None]
+            ri, si = np.nonzero(flag)
+            if ri.size == 0:
+                continue
+            cc, rr = c[ri, si], reach[si]
+            qc, qr = cc, rr
+            if patched:
+                assert patch is not None
+                qc, qr, empty = self._crescent(cc, rr, patch[rows[ri]])
+                keep = ~empty & (self.field.bounds(qc)[0] <= qr)
+                ri, si, cc, qc, qr = ri[keep], si[keep], cc[keep], qc[keep], qr[keep]
+            cand.append((rows[ri], sph[si], cc, lb[ri, si], qc, qr, np.full(ri.size, patched)))
+        if not cand:
+            return collides, body
+        ci, sph, c, lb, qc, qr, tp = (np.concatenate(x) for x in zip(*cand, strict=True))
+        keep = ~collides[ci]
+        ci, sph, c, lb, qc, qr, tp = (x[keep] for x in (ci, sph, c, lb, qc, qr, tp))
         if ci.size == 0:
             return collides, body
-        # stage 3: exact distances from nearby cloud points to the primitive itself, the
+        # stage 3a: the exact nearest cloud point of every sphere in doubt at once (for
+        # tool spheres next to the contact patch: of the part of their reach outside it)
+        self.stats["stage3_spheres"] += int(ci.size)
+        r = m.radius[sph]
+        d, _ = self._tree.query(qc, k=1, distance_upper_bound=float(qr.max()), workers=WORKERS)
+        owner = m.prim[sph]
+        in_reach = d <= qr
+        sure = in_reach & ~tp & (d + slack <= m.inner_radius[sph] + self.margin_m)
+        collides[ci[sure]] = True
+        body[ci[sure]] = owner[sure]
+        sel = in_reach & ~sure & ~collides[ci]
+        ci, sph, c, r, lb = ci[sel], sph[sel], c[sel], r[sel], lb[sel]
+        if ci.size == 0:
+            return collides, body
+        # stage 3b: exact distances from nearby cloud points to the primitive itself, the
         # most doubtful sphere of every configuration first so that most collisions
         # are settled before the rest of their spheres are looked at.
         order = np.lexsort((lb, ci))
-        ci, si, c, r = ci[order], si[order], c[order], r[order]
+        ci, sph, c, r = ci[order], sph[order], c[order], r[order]
         first = np.r_[0, np.nonzero(np.diff(ci))[0] + 1]
         rank = np.arange(ci.size) - np.repeat(first, np.diff(np.r_[first, ci.size]))
         for k in range(int(rank.max()) + 1):
             sel = (rank == k) & ~collides[ci]
             if not sel.any():
                 continue
-            self._exact(T, ci[sel], sph[si[sel]], c[sel], r[sel], patch, collides, body)
+            self._exact(T, ci[sel], sph[sel], c[sel], r[sel], patch, collides, body)
         return collides, body
+
+    def _crescent(self, c: F64, reach: F64, w: F64) -> tuple[F64, F64, NDArray[np.bool_]]:
+        """A ball containing the part of B(c, reach) outside the patch ball about w.
+
+        The part of B(c, ρ) outside the patch ball B(w, ρ_p) lies in the cap of B(c, ρ)
+        beyond the plane of the two spheres' intersection circle; when that plane is on
+        the far side of c the cap is inside the ball about the circle's centre with the
+        circle's radius, smaller than ρ and farther from the patch.
+
+        Returns:
+            Centres (K, 3), radii (K,), and (K,) True where B(c, ρ) lies inside the patch
+            (nothing outside it to test).
+        """
+        rp = self.patch_radius_m
+        v = c - w
+        a = np.sqrt(np.einsum("ij,ij->i", v, v))
+        a_ = np.maximum(a, 1e-12)
+        x0 = (a * a + rp * rp - reach * reach) / (2.0 * a_)
+        h2 = rp * rp - x0 * x0
+        cap = (x0 >= a) & (h2 > 0) & (a > 1e-9)
+        centre = np.where(cap[:, None], w + (x0 / a_)[:, None] * v, c)
+        rad = np.where(cap, np.sqrt(np.maximum(h2, 0.0)), reach)
+        return centre, rad, a + reach <= rp
 
     def _exact(
         self,
@@ -270,9 +426,9 @@ class CollisionChecker:
         body: NDArray[np.int64],
     ) -> None:
         m = self.model
-        self.stats["stage3_spheres"] += int(ci.size)
+        self.stats["stage3_exact_spheres"] += int(ci.size)
         reach = r + self.margin_m + self.exact_slack
-        nbrs = self._tree.query_ball_point(c, reach)
+        nbrs = self._tree.query_ball_point(c, reach, workers=WORKERS)
         lens = np.fromiter((len(x) for x in nbrs), dtype=np.int64, count=len(nbrs))
         if lens.sum() == 0:
             return
@@ -281,18 +437,26 @@ class CollisionChecker:
         )
         pair = np.repeat(np.arange(ci.size), lens)
         owner = m.prim[spheres]
-        d = self._prim_distance(T, ci, owner, pair, self.exact_points[flat])
+        pts = self.exact_points[flat]
+        d = self._prim_distance(T, ci, owner, pair, pts)
         if patch is not None and self.patch_radius_m > 0:
             tool = self._tool_prims[owner[pair]]
-            in_patch = (
-                np.linalg.norm(self.exact_points[flat] - patch[ci[pair]], axis=1)
-                <= self.patch_radius_m
-            )
+            in_patch = np.linalg.norm(pts - patch[ci[pair]], axis=1) <= self.patch_radius_m
             d[tool & in_patch] = np.inf
         hit = d <= self.margin_m + self.exact_slack
         hp = pair[hit]
         collides[ci[hp]] = True
         body[ci[hp]] = owner[hp]
+
+    def _prim_pose(self, T: F64, ci: NDArray[np.int64], owner: NDArray[np.int64]) -> F64:
+        """(K, 3, 4) base-frame poses of primitives ``owner`` in configurations ``ci``."""
+        g = self._prim_geom
+        Tf = T[g["frame"][owner], ci]  # (K, 3, 4)
+        P = g["T"][owner]
+        out = np.empty_like(Tf)
+        out[:, :, :3] = np.einsum("kij,kjl->kil", Tf[:, :, :3], P[:, :3, :3])
+        out[:, :, 3] = np.einsum("kij,kj->ki", Tf[:, :, :3], P[:, :3, 3]) + Tf[:, :, 3]
+        return out
 
     def _prim_distance(
         self,
@@ -304,8 +468,8 @@ class CollisionChecker:
     ) -> F64:
         """Exact distances (F,) from points to the primitive of their (config, sphere) pair."""
         g = self._prim_geom
-        Tp = T[ci, g["frame"][owner]] @ g["T"][owner]  # (pairs, 4, 4)
-        R, t = Tp[pair, :3, :3], Tp[pair, :3, 3]
+        Tp = self._prim_pose(T, ci, owner)
+        R, t = Tp[pair, :, :3], Tp[pair, :, 3]
         local = np.einsum("fji,fj->fi", R, pts - t)
         o = owner[pair]
         cap = g["capsule"][o]
@@ -317,64 +481,102 @@ class CollisionChecker:
         return np.asarray(np.where(cap, d_cap, d_box))
 
     # -- self -------------------------------------------------------------------------
-    def _self(self, T: F64) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    def _self(self, T: F64, bc: F64) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         m = self.model
-        n = T.shape[0]
-        pairs = m.self_pairs
-        pf = self._prim_geom["frame"]
-        bc = transform_local(T, pf, m.bound_center)  # (n, P, 3)
-        d = np.linalg.norm(bc[:, pairs[:, 0]] - bc[:, pairs[:, 1]], axis=-1)
-        near = d <= m.bound_radius[pairs[:, 0]] + m.bound_radius[pairs[:, 1]] + self.self_margin_m
+        n = T.shape[1]
+        g = self._prim_geom
         collides = np.zeros(n, dtype=bool)
         body = np.full(n, -1, dtype=np.int64)
-        ci, pi = np.nonzero(near)
+        sm = self.self_margin_m
+        # capsule–capsule: bounding spheres, then the exact segment distance
+        A, B = self._pairs_cc[:, 0], self._pairs_cc[:, 1]
+        d = np.linalg.norm(bc[:, A] - bc[:, B], axis=-1)
+        ci, pi = np.nonzero(d <= m.bound_radius[A] + m.bound_radius[B] + sm)
+        ends: F64 | None = None
+        if ci.size:
+            ends = self._cap_ends(T)
+            a, b = A[pi], B[pi]
+            ea, eb = ends[ci, self._cap_col[a]], ends[ci, self._cap_col[b]]
+            dd = segment_distance(ea[:, 0], ea[:, 1], eb[:, 0], eb[:, 1])
+            hit = dd - g["radius"][a] - g["radius"][b] <= sm
+            collides[ci[hit]] = True
+            body[ci[hit]] = a[hit]
+        # capsule–box: the tool's bounding sphere against the capsule's segment, then each
+        # box's bounding sphere, then the box's cover spheres, then FCL
+        if ends is None:
+            ends = self._cap_ends(T)
+        caps_b = self._cb_caps
+        tc = points_in_frame(T[FLANGE], self._tool_center[None])[:, 0]  # (N, 3)
+        ea = ends[:, self._cap_col[caps_b]]  # (N, K, 2, 3)
+        n_k = caps_b.size
+        dt = (
+            point_segment_distance(
+                np.repeat(tc, n_k, axis=0), ea[:, :, 0].reshape(-1, 3), ea[:, :, 1].reshape(-1, 3)
+            ).reshape(n, n_k)
+            - g["radius"][caps_b]
+        )
+        near_tool = (dt <= self._tool_radius + sm) & ~collides[:, None]
+        cis, as_, bs = [], [], []
+        for col in np.nonzero(near_tool.any(axis=0))[0]:
+            a = int(caps_b[col])
+            rows = np.nonzero(near_tool[:, col])[0]
+            boxes = self._cb_boxes[a]
+            e = ends[rows, self._cap_col[a]]  # (r, 2, 3)
+            nb = boxes.size
+            dd = (
+                point_segment_distance(
+                    bc[rows][:, boxes].reshape(-1, 3),
+                    np.repeat(e[:, 0], nb, axis=0),
+                    np.repeat(e[:, 1], nb, axis=0),
+                ).reshape(rows.size, nb)
+                - g["radius"][a]
+            )
+            ri, bi = np.nonzero(dd <= m.bound_radius[boxes] + sm)
+            cis.append(rows[ri])
+            as_.append(np.full(ri.size, a))
+            bs.append(boxes[bi])
+        if not cis:
+            return collides, body
+        ci, a, b = np.concatenate(cis), np.concatenate(as_), np.concatenate(bs)
         if ci.size == 0:
             return collides, body
-        g = self._prim_geom
-        A, B = pairs[pi, 0], pairs[pi, 1]
-        # Capsule segments in the base frame for every (config, primitive) in play.
-        Ta = T[ci, pf[A]] @ g["T"][A]
-        Tb = T[ci, pf[B]] @ g["T"][B]
-        ha, hb = g["half_length"][A], g["half_length"][B]
-        a0 = Ta[:, :3, 3] - Ta[:, :3, 2] * ha[:, None]
-        a1 = Ta[:, :3, 3] + Ta[:, :3, 2] * ha[:, None]
-        both_caps = g["capsule"][A] & g["capsule"][B]
-        # capsule–capsule: exact segment distance
-        cc = np.nonzero(both_caps)[0]
-        if cc.size:
-            b0 = Tb[cc, :3, 3] - Tb[cc, :3, 2] * hb[cc, None]
-            b1 = Tb[cc, :3, 3] + Tb[cc, :3, 2] * hb[cc, None]
-            dd = segment_distance(a0[cc], a1[cc], b0, b1) - g["radius"][A[cc]] - g["radius"][B[cc]]
-            hit = cc[dd <= self.self_margin_m]
-            collides[ci[hit]] = True
-            body[ci[hit]] = A[hit]
-        # capsule–box: the box's cover spheres against the capsule's segment, FCL to confirm
-        cb = np.nonzero(~both_caps & g["capsule"][A])[0]
-        if cb.size:
-            sph_of = self._prim_spheres
-            cnt = np.array([sph_of[k].size for k in B[cb]])
-            rep = np.repeat(cb, cnt)
-            sidx = np.concatenate([sph_of[k] for k in B[cb]])
-            Tf = T[ci[rep], pf[B[rep]]]  # cover spheres are stored in their frame
-            centre = np.einsum("fij,fj->fi", Tf[:, :3, :3], m.center_local[sidx]) + Tf[:, :3, 3]
-            dd = (
-                point_segment_distance(centre, a0[rep], a1[rep])
-                - g["radius"][A[rep]]
-                - m.radius[sidx]
-            )
-            doubt = np.zeros(ci.size, dtype=bool)
-            doubt[rep[dd <= self.self_margin_m]] = True
-            for q in np.nonzero(doubt)[0]:
-                i = int(ci[q])
-                if collides[i]:
-                    continue
-                self.stats["self_exact"] += 1
-                if self._fcl_distance(T[i], int(A[q]), int(B[q])) <= self.self_margin_m:
-                    collides[i] = True
-                    body[i] = int(A[q])
+        ea = ends[ci, self._cap_col[a]]
+        sph_of = self._prim_spheres
+        cnt = np.array([sph_of[k].size for k in b])
+        rep = np.repeat(np.arange(ci.size), cnt)
+        sidx = np.concatenate([sph_of[k] for k in b])
+        Tf = T[g["frame"][b[rep]], ci[rep]]  # cover spheres are stored in their frame
+        centre = np.einsum("fij,fj->fi", Tf[:, :, :3], m.center_local[sidx]) + Tf[:, :, 3]
+        dd = (
+            point_segment_distance(centre, ea[rep, 0], ea[rep, 1])
+            - g["radius"][a[rep]]
+            - m.radius[sidx]
+        )
+        doubt = np.zeros(ci.size, dtype=bool)
+        doubt[rep[dd <= sm]] = True
+        for q in np.nonzero(doubt)[0]:
+            i = int(ci[q])
+            if collides[i]:
+                continue
+            self.stats["self_exact"] += 1
+            if self._fcl_distance(T[:, i], int(a[q]), int(b[q])) <= sm:
+                collides[i] = True
+                body[i] = int(a[q])
         return collides, body
 
+    def _cap_ends(self, T: F64) -> F64:
+        """(N, C, 2, 3) capsule segment end points in the base frame."""
+        caps = self._caps
+        out = np.empty((T.shape[1], caps.size, 2, 3))
+        pf = self._prim_frame[caps]
+        for f in np.unique(pf):
+            sel = np.nonzero(pf == f)[0]
+            pts = points_in_frame(T[f], self._cap_ends_local[sel].reshape(-1, 3))
+            out[:, sel] = pts.reshape(T.shape[1], sel.size, 2, 3)
+        return out
+
     def _fcl_distance(self, T: F64, a: int, b: int) -> float:
+        """Exact distance between primitives a and b; T (8, 3, 4) the frame poses."""
         import fcl
 
         if self._fcl is None:
@@ -382,8 +584,9 @@ class CollisionChecker:
         objs = []
         for k in (a, b):
             p = self.model.primitives[k]
-            Tk = T[p.frame] @ p.T_frame_prim
-            objs.append(fcl.CollisionObject(self._fcl[k], fcl.Transform(Tk[:3, :3], Tk[:3, 3])))
+            Tk = T[p.frame][:, :3] @ p.T_frame_prim[:3, :3]
+            tk = T[p.frame][:, :3] @ p.T_frame_prim[:3, 3] + T[p.frame][:, 3]
+            objs.append(fcl.CollisionObject(self._fcl[k], fcl.Transform(Tk, tk)))
         res = fcl.DistanceResult()
         return float(fcl.distance(objs[0], objs[1], fcl.DistanceRequest(), res))
 
@@ -419,12 +622,14 @@ class CollisionChecker:
         out_b = np.full(n, -1, dtype=np.int64)
         out_s = np.zeros(n, dtype=bool)
         mask = self._env_prims if tool_env else self._arm_prims
+        all_prims = np.arange(len(self.model.primitives))
         for s in range(0, n, chunk):
-            T = frame_poses(Q[s : s + chunk], self.robot)
+            T = frames_fast(Q[s : s + chunk], self.robot)
+            bc = self._bound_centres(T, all_prims)
             pc = None if patch is None else patch[s : s + chunk]
-            c, b = self._env(T, mask, pc)
+            c, b = self._env(T, mask, pc, bc)
             if self_check:
-                sc, sb = self._self(T)
+                sc, sb = self._self(T, bc)
                 new = sc & ~c
                 b[new] = sb[new]
                 out_s[s : s + chunk] = new
@@ -438,8 +643,8 @@ class CollisionChecker:
     ) -> CollisionResult:
         """Tool bodies only, at flange poses (N, 4, 4), against the cloud (no self test)."""
         Tf = np.asarray(T_base_flange, dtype=np.float64).reshape(-1, 4, 4)
-        T = np.broadcast_to(np.eye(4), (Tf.shape[0], 8, 4, 4)).copy()
-        T[:, FLANGE] = Tf
+        T = np.broadcast_to(np.eye(4)[:3], (8, Tf.shape[0], 3, 4)).copy()
+        T[FLANGE] = Tf[:, :3]
         patch = (
             None
             if patch_centers is None

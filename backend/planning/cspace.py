@@ -134,22 +134,26 @@ def _nearest(cands: F64, ref: F64, robot: RobotDescription) -> F64:
     against its limit turn after turn. NaN candidates never win.
     """
     two_pi = 2.0 * np.pi
-    diff = cands[None] - ref[:, None]  # (K, 8, 6)
-    w = diff - two_pi * np.round(diff / two_pi)
+    w = cands[None] - ref[:, None]  # (K, 8, 6)
+    w -= two_pi * np.round(w * (1.0 / two_pi))
+    lo = robot.q_min - 1e-12 - ref[:, None]
+    hi = robot.q_max + 1e-12 - ref[:, None]
     best = np.full(w.shape, np.inf)
     out = np.full(w.shape, np.nan)
     for off in (0.0, -two_pi, two_pi):
-        q = ref[:, None] + w + off
-        ok = (q >= robot.q_min - 1e-12) & (q <= robot.q_max + 1e-12)
-        score = np.where(ok, (w + off) ** 2 + 1e-2 * q**2, np.inf)
+        step = w + off
+        q = ref[:, None] + step
+        score = step * step + 1e-2 * q * q
+        score[(step < lo) | (step > hi)] = np.inf
         better = score < best
-        best = np.where(better, score, best)
-        out = np.where(better, q, out)
+        best[better] = score[better]
+        out[better] = q[better]
     total = best.sum(axis=2)  # inf where a joint has no wrap in limits or NaN
-    total = np.where(np.isfinite(total), total, np.inf)
+    total[~np.isfinite(total)] = np.inf
     k = np.argmin(total, axis=1)
-    res = out[np.arange(ref.shape[0]), k]
-    res[~np.isfinite(total[np.arange(ref.shape[0]), k])] = np.nan
+    rows = np.arange(ref.shape[0])
+    res = out[rows, k]
+    res[~np.isfinite(total[rows, k])] = np.nan
     return np.asarray(res)
 
 
@@ -161,7 +165,7 @@ def greedy_chains(
     *,
     new_segment: NDArray[np.bool_] | None = None,
     robot: RobotDescription = UR10E,
-) -> tuple[NDArray[np.int64], F64, F64 | None]:
+) -> tuple[NDArray[np.int64], F64, F64]:
     """Alg. 3 chains from many starts at once.
 
     Args:
@@ -175,7 +179,8 @@ def greedy_chains(
         robot: Supplies the joint limits for the wraps.
 
     Returns:
-        GenCount (K,), Cost (K,) [rad], and for K = 1 the chain (GenCount, 6).
+        GenCount (K,), Cost (K,) [rad], and the chains (K, M, 6) (NaN after each
+        chain's break).
     """
     M = q_sets.shape[0]
     K = starts.shape[0]
@@ -184,7 +189,8 @@ def greedy_chains(
     alive = np.ones(K, dtype=bool)
     gen = np.ones(K, dtype=np.int64)
     cost = np.zeros(K)
-    path = [cur[0].copy()] if K == 1 else None
+    paths = np.full((K, M, 6), np.nan)
+    paths[:, 0] = cur
     for p in range(1, M):
         idx = np.nonzero(alive)[0]
         if idx.size == 0:
@@ -198,9 +204,8 @@ def greedy_chains(
         cur[good] = nxt[ok]
         gen[good] += 1
         cost[good] += step[ok]
-        if path is not None and ok[0]:
-            path.append(cur[0].copy())
-    return gen, cost, (np.array(path) if path is not None else None)
+        paths[good, p] = nxt[ok]
+    return gen, cost, paths
 
 
 def choose_start(candidates: list[StartCandidate], strategy: str, q_current: F64 | None) -> int:
@@ -286,18 +291,17 @@ def preplan(
     T_all = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
     seg = np.zeros(T_all.shape[0], np.int64) if segment is None else np.asarray(segment)
     new_seg = np.r_[False, seg[keep][1:] != seg[keep][:-1]]
-    gen, cost, _ = greedy_chains(qs, fs, starts, jump_threshold, new_segment=new_seg, robot=robot)
+    gen, cost, paths = greedy_chains(
+        qs, fs, starts, jump_threshold, new_segment=new_seg, robot=robot
+    )
     cands = [
         StartCandidate(starts[k], int(branches[src[k]]), int(gen[k]), float(cost[k]))
         for k in range(starts.shape[0])
     ]
     qc = None if q_current is None else np.asarray(q_current, dtype=np.float64)
     chosen = choose_start(cands, strategy, qc)
-    _, _, chain = greedy_chains(
-        qs, fs, starts[chosen : chosen + 1], jump_threshold, new_segment=new_seg, robot=robot
-    )
-    assert chain is not None
-    n = chain.shape[0]
+    n = int(gen[chosen])
+    chain = paths[chosen, :n]
     broken = _first_bad_transition(
         checker, chain, T_all[keep[:n], :3, 3], new_seg[:n], transition_resolution_rad
     )
@@ -348,13 +352,22 @@ def _first_bad_transition(
     new_segment: NDArray[np.bool_],
     resolution_rad: float,
 ) -> int | None:
-    """Index of the first chain step into a new segment whose joint line collides."""
-    for p in np.nonzero(new_segment)[0]:
+    """Index of the first chain step into a new segment whose joint line collides.
+
+    All transitions are checked in one batch.
+    """
+    steps = np.nonzero(new_segment)[0]
+    if steps.size == 0:
+        return None
+    states, patch, owner = [], [], []
+    for p in steps:
         a, b = chain[p - 1], chain[p]
         k = max(int(np.ceil(np.max(np.abs(b - a)) / resolution_rad)), 1) + 1
         t = np.linspace(0.0, 1.0, k)[:, None]
-        states = a + t * (b - a)
-        patch = points[p - 1] + t * (points[p] - points[p - 1])
-        if not np.all(checker.free(states, patch_centers=patch)):
-            return int(p)
-    return None
+        states.append(a + t * (b - a))
+        patch.append(points[p - 1] + t * (points[p] - points[p - 1]))
+        owner.append(np.full(k, p))
+    bad = ~checker.free(np.concatenate(states), patch_centers=np.concatenate(patch))
+    if not bad.any():
+        return None
+    return int(np.concatenate(owner)[bad].min())

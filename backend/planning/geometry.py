@@ -67,6 +67,9 @@ class SphereModel:
         radius: (S,) radius [m].
         inner_radius: (S,) radius of the ball about the centre inside the primitive [m].
         prim: (S,) index of the primitive each sphere covers.
+        contact: (S,) True for the fine cover of tool boxes next to the tcp, used only
+            when a contact patch is left out; those boxes also have a coarse cover
+            (False) for every other test.
         bound_center: (P, 3) centre of each primitive's bounding sphere in its frame.
         bound_radius: (P,) radius of that bounding sphere [m].
         self_pairs: (Q, 2) primitive index pairs tested for self-collision.
@@ -78,6 +81,7 @@ class SphereModel:
     radius: F64
     inner_radius: F64
     prim: I64
+    contact: NDArray[np.bool_]
     bound_center: F64
     bound_radius: F64
     self_pairs: I64
@@ -154,6 +158,8 @@ def build_sphere_model(
     *,
     capsule_spacing: float = 0.75,
     box_cell_m: float = 0.02,
+    contact_cell_m: float = 0.006,
+    contact_near_m: float = 0.05,
     min_link_separation: int = 3,
 ) -> SphereModel:
     """Cover the arm and tool by spheres.
@@ -164,26 +170,41 @@ def build_sphere_model(
         capsule_spacing: Sphere spacing along a capsule in units of its radius; the
             covering radius grows by the factor ``sqrt(1 + spacing²/4)``.
         box_cell_m: Largest cell edge of a box's cover [m].
+        contact_cell_m: Cell edge for tool boxes whose centre lies within
+            ``contact_near_m`` of the tcp (the probe body next to the contact patch):
+            small spheres there let the patch test settle without exact distances.
+        contact_near_m: See ``contact_cell_m`` [m].
         min_link_separation: Self-collision is tested between bodies whose frames are at
             least this many links apart (neighbours overlap at the joints by design).
     """
     prims = primitives(tool, robot)
+    tcp = np.asarray(tool.T_flange_tcp)[:3, 3]
     frames, centres, radii, inner, owner = [], [], [], [], []
     bc, br = [], []
+    fine = []
     for k, p in enumerate(prims):
-        c, r, ri = (
-            _capsule_spheres(p, capsule_spacing)
-            if p.kind == "capsule"
-            else _box_spheres(p, box_cell_m)
-        )
-        c_frame = c @ p.T_frame_prim[:3, :3].T + p.T_frame_prim[:3, 3]
-        frames.append(np.full(len(r), p.frame))
-        centres.append(c_frame)
-        radii.append(r)
-        inner.append(ri)
-        owner.append(np.full(len(r), k))
-        bc.append(p.T_frame_prim[:3, 3])
-        br.append(float(np.max(np.linalg.norm(c_frame - p.T_frame_prim[:3, 3], axis=1) + r)))
+        covers = [(False, box_cell_m)]
+        if p.kind == "box" and p.is_tool:
+            if np.linalg.norm(p.T_frame_prim[:3, 3] - tcp) <= contact_near_m:
+                covers.append((True, contact_cell_m))
+        for is_fine, cell in covers:
+            c, r, ri = (
+                _capsule_spheres(p, capsule_spacing)
+                if p.kind == "capsule"
+                else _box_spheres(p, cell)
+            )
+            c_frame = c @ p.T_frame_prim[:3, :3].T + p.T_frame_prim[:3, 3]
+            frames.append(np.full(len(r), p.frame))
+            centres.append(c_frame)
+            radii.append(r)
+            inner.append(ri)
+            owner.append(np.full(len(r), k))
+            fine.append(np.full(len(r), is_fine))
+            if not is_fine:
+                bc.append(p.T_frame_prim[:3, 3])
+                br.append(
+                    float(np.max(np.linalg.norm(c_frame - p.T_frame_prim[:3, 3], axis=1) + r))
+                )
     pairs = [
         (i, j)
         for i in range(len(prims))
@@ -197,6 +218,7 @@ def build_sphere_model(
         radius=np.concatenate(radii),
         inner_radius=np.concatenate(inner),
         prim=np.concatenate(owner).astype(np.int64),
+        contact=np.concatenate(fine).astype(bool),
         bound_center=np.array(bc),
         bound_radius=np.array(br),
         self_pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
@@ -210,6 +232,41 @@ def frame_poses(q: F64, robot: RobotDescription = UR10E) -> F64:
     out[:, :7] = L
     out[:, 7] = L[:, 6] @ robot.link_to_dh(5)
     return out
+
+
+def frames_fast(q: F64, robot: RobotDescription = UR10E) -> F64:
+    """(8, N, 3, 4) ``[R | t]`` of the 7 link frames and the flange for configurations (N, 6).
+
+    Same poses as :func:`frame_poses` (frame-major, the bottom row dropped), built with
+    elementwise rotations about z and one (3N × 4)·(4 × 4) product per joint instead of
+    batched 4 × 4 products.
+    """
+    qb = np.asarray(q, dtype=np.float64).reshape(-1, 6)
+    n = qb.shape[0]
+    out = np.empty((8, n, 3, 4))
+    out[0] = np.eye(4)[:3]
+    F = np.broadcast_to(np.eye(4)[:3], (n, 3, 4))  # DH frame F_{i-1}
+    c, s = np.cos(qb), np.sin(qb)
+    for i in range(6):
+        # L_i = F_{i-1} · Tz(d_i) Rz(θ_i); F_i = L_i · Tx(a_i) Rx(α_i)
+        L = out[i + 1]
+        ci, si = c[:, i, None], s[:, i, None]
+        L[:, :, 0] = ci * F[:, :, 0] + si * F[:, :, 1]
+        L[:, :, 1] = ci * F[:, :, 1] - si * F[:, :, 0]
+        L[:, :, 2] = F[:, :, 2]
+        L[:, :, 3] = F[:, :, 3] + robot.d[i] * F[:, :, 2]
+        F = (L.reshape(-1, 4) @ robot.link_to_dh(i)).reshape(n, 3, 4)
+    out[7] = F
+    return out
+
+
+def points_in_frame(T: F64, local: F64) -> F64:
+    """World positions (N, K, 3) of points (K, 3) fixed in one frame posed by T (N, 3, 4)."""
+    n = T.shape[0]
+    Xh = np.empty((4, local.shape[0]))
+    Xh[:3] = local.T
+    Xh[3] = 1.0
+    return np.ascontiguousarray(np.swapaxes((T.reshape(-1, 4) @ Xh).reshape(n, 3, -1), 1, 2))
 
 
 def transform_local(T: F64, frame: I64, local: F64) -> F64:

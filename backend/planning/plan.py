@@ -6,6 +6,7 @@ configuration-space pre-planning (Alg. 3) → approach (line or RRT-Connect) →
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -142,6 +143,12 @@ def _rejection(r: RasterPath, rej: Rejection) -> dict[str, Any]:
     }
 
 
+@functools.lru_cache(maxsize=8)
+def _tool(name: str) -> ToolCalibration:
+    """A tool calibration by name, parsed once (calibrations are immutable)."""
+    return load_tool_calibration(name)
+
+
 def _segments(raster_segment: NDArray[np.int64], idx: NDArray[np.int64]) -> NDArray[np.int64]:
     """Renumber segments of kept waypoints; a gap left by a rejected waypoint splits one."""
     if idx.size == 0:
@@ -229,7 +236,7 @@ def make_plan(
         timings[name] = round(1e3 * (t1 - t0), 3)
         return t1
 
-    cal = tool if isinstance(tool, ToolCalibration) else load_tool_calibration(tool)
+    cal = tool if isinstance(tool, ToolCalibration) else _tool(tool)
     if locate not in ("large", "none"):
         raise PlanInputError(f"locate must be 'large' or 'none', got {locate!r}", field="locate")
     t = time.perf_counter()

@@ -122,7 +122,8 @@ def test_greedy_chain_breaks_at_the_threshold() -> None:
     free[:, 0] = True
     gen, cost, chain = greedy_chains(q, free, q[0, :1], 0.5)
     assert gen[0] == 4 and cost[0] == pytest.approx(0.3)
-    assert chain is not None and chain.shape == (4, 6)
+    assert chain.shape == (1, M, 6)
+    assert np.allclose(chain[0, :4, 0], steps[:4]) and np.isnan(chain[0, 4:]).all()
     gen, _, _ = greedy_chains(
         q, free, q[0, :1], 0.5, new_segment=np.array([0, 0, 0, 0, 1, 0], bool)
     )
