@@ -1,15 +1,28 @@
-"""Scan benchmark: real-time factor of a full contact scan and the control-loop times.
+"""Scan benchmark: real-time factor of a contact scan on the MuJoCo cell, and where time goes.
 
-Run: ``.venv/bin/python -m bench.scan``. A hull_section ROI raster (ground-truth plan,
-20 mm lines, 30 mm/s, UT every 3 mm) runs in the quasi-static cell on one core. The
-time of every component is measured in the same run (robot/contact step, lasers, UT
-synthesis, controller), and the scan is repeated without the UT probe as the baseline,
-so the table shows what the controller and each sensor cost relative to real time.
+Run: ``.venv/bin/python -m bench.scan [--size W H]`` (default the full 1.0 × 0.5 m ROI; a
+smaller one, e.g. ``--size 0.3 0.15``, runs in about a minute). hull_section station 0: a
+simulated capture, an operator ROI of ``W × H`` m of surface, the real planner
+(``backend.planning.make_plan``), then the closed-loop scan at 30 mm/s with the lasers,
+UT (triggered every 3 mm, synthesised in batches at the end) and recording, on one core.
+
+Measured in the same run:
+
+* every component's wall time (robot step = MuJoCo physics + contact + F/T, lasers, UT
+  trigger (film ray casts), UT synthesis, controller + recorder = the rest of the loop),
+  and the distribution of the wall time of one whole control period;
+* the **baseline**: the same joint trajectory replayed through ``SimRobot`` alone (fresh
+  cell, joint velocity commands, no controller, lasers or UT), so
+  ``scan_over_physics`` = scan wall time / physics-alone wall time shows what the
+  controller side costs on top of the physics;
+* the ground-truth acceptance numbers of the run (``sim.cell.truth_metrics``).
+
 Writes bench/results/scan.json.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from pathlib import Path
@@ -21,17 +34,18 @@ RESULTS = Path(__file__).parent / "results"
 
 
 class _Timed:
-    """Wraps an object and accumulates the wall time of one method."""
+    """Wraps an object and accumulates the wall time of some of its methods."""
 
-    def __init__(self, inner: Any, method: str) -> None:
+    def __init__(self, inner: Any, *methods: str) -> None:
         self._inner = inner
-        self._method = method
-        self.total_s = 0.0
-        self.calls = 0
+        self._methods = set(methods)
+        self.total_s: dict[str, float] = dict.fromkeys(methods, 0.0)
+        self.calls: dict[str, int] = dict.fromkeys(methods, 0)
+        self.stamps: list[float] = []
 
     def __getattr__(self, name: str) -> Any:
         attr = getattr(self._inner, name)
-        if name != self._method:
+        if name not in self._methods:
             return attr
 
         def timed(*a: Any, **k: Any) -> Any:
@@ -39,89 +53,161 @@ class _Timed:
             try:
                 return attr(*a, **k)
             finally:
-                self.total_s += time.perf_counter() - t0
-                self.calls += 1
+                t1 = time.perf_counter()
+                self.total_s[name] += t1 - t0
+                self.calls[name] += 1
+                if name == "sync":
+                    self.stamps.append(t1)
 
         return timed
 
 
-def _scan(with_ut: bool, size: tuple[float, float]) -> dict[str, Any]:
-    from backend.control import ContactScanner, plan_from_dict
-    from sim.cell import build_cell, truth_raster_plan
+def _pct(x: Any) -> dict[str, float]:
+    a = np.asarray(x, dtype=np.float64)
+    return {
+        "mean": float(a.mean()),
+        "p50": float(np.percentile(a, 50)),
+        "p90": float(np.percentile(a, 90)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+def _physics_alone(q: Any, period: float) -> dict[str, float]:
+    """Replay a joint trajectory (N, 6) through a fresh SimRobot; wall and CPU time."""
+    from sim.cell import build_cell
 
     cell = build_cell("hull_section", 0)
-    plan = plan_from_dict(
-        truth_raster_plan(cell, center_part=[4.1, 2.0, -0.62], size_m=size, spacing_m=0.02)
+    robot = cell.sim_robot
+    robot.reset(q[0])
+    qd = np.diff(q, axis=0) / period
+    w0, c0 = time.perf_counter(), time.process_time()
+    for v in qd:
+        robot.command_joint_velocities(v)
+        robot.sync()
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    err = float(np.abs(robot.state().q - q[-1]).max())
+    return {"wall_s": wall, "cpu_s": cpu, "periods": len(qd), "final_q_error_rad": err}
+
+
+def run(size: tuple[float, float] = (1.0, 0.5), speed: float = 0.03) -> dict[str, Any]:
+    """Plan, scan, time every component and the physics-alone baseline; returns the numbers."""
+    from backend.control import ContactScanner, ScanConfig, plan_from_dict
+    from sim.cell import (
+        TruthLog,
+        build_cell,
+        plan_station_roi,
+        roi_true_surface,
+        start_configuration,
+        truth_metrics,
     )
-    cell.reset_robot(plan.approach[0])
+
+    planned = plan_station_roi("hull_section", 0, size)
+    plan = plan_from_dict(planned.plan)
+    cell = build_cell("hull_section", 0)
+    cell.reset_robot(start_configuration(cell, plan))
+    truth = TruthLog(cell)
     robot = _Timed(cell.robot, "sync")
     lasers = _Timed(cell.lasers, "read")
-    probe = _Timed(cell.probe, "fire") if with_ut else None
-    scanner = ContactScanner(robot, lasers, probe)  # type: ignore[arg-type]
+    probe = _Timed(cell.probe, "trigger", "collect", "fire")
+    scanner = ContactScanner(robot, lasers, probe, config=ScanConfig(speed_m_s=speed))
+    c0 = time.process_time()
     res = scanner.run(plan)
+    cpu = time.process_time() - c0
     tel = res.recorder.telemetry()
     sim_s = float(tel["t"][-1] - tel["t"][0])
+    n = len(tel["t"])
     scan = tel["stage"] == 3
-    comp = tel["loop_compute_s"][scan]
-    return {
-        "completed": res.completed,
-        "waypoints": len(plan),
-        "sim_time_s": sim_s,
-        "wall_time_s": res.wall_time_s,
-        "real_time_factor": sim_s / res.wall_time_s,
-        "periods": len(tel["t"]),
-        "robot_step_s_per_period": robot.total_s / max(robot.calls, 1),
-        "lasers_s_per_period": lasers.total_s / max(lasers.calls, 1),
-        "ut_s_per_shot": (probe.total_s / max(probe.calls, 1)) if probe else None,
-        "ut_shots": probe.calls if probe else 0,
-        "ut_share": (probe.total_s / res.wall_time_s) if probe else 0.0,
-        "controller_compute_s": {
-            "mean": float(comp.mean()),
-            "p50": float(np.percentile(comp, 50)),
-            "p90": float(np.percentile(comp, 90)),
-            "p99": float(np.percentile(comp, 99)),
-            "max": float(comp.max()),
-        },
-        "wall_s_per_period": res.wall_time_s / len(tel["t"]),
-    }
-
-
-def run(size: tuple[float, float] = (0.2, 0.08)) -> dict[str, Any]:
-    """Full scan with UT and the no-UT baseline; returns the numbers."""
-    full = _scan(True, size)
-    base = _scan(False, size)
-    return {
+    wall = res.wall_time_s
+    sync_s = robot.total_s["sync"]
+    laser_s = lasers.total_s["read"]
+    trig_s = probe.total_s["trigger"]
+    synth_s = probe.total_s["collect"]
+    truth_s = 0.0  # the TruthLog callback runs inside sync; timed below
+    t0 = time.perf_counter()
+    for _ in range(200):
+        truth._on_sync(cell.sim_robot.state())
+    truth_s = (time.perf_counter() - t0) / 200 * n
+    period_wall = np.diff(np.asarray(robot.stamps))
+    base = _physics_alone(tel["q"], cell.sim_robot.control_period_s)
+    roi = roi_true_surface(cell, planned.capture, planned.roi_polygon_px)
+    metrics = truth_metrics(cell, tel, truth, roi)
+    shots = probe.calls["trigger"]
+    out = {
         "scene": "hull_section",
+        "station": 0,
         "roi_m": list(size),
-        "with_ut": full,
-        "without_ut": base,
-        "ut_slowdown_ratio": base["real_time_factor"] / full["real_time_factor"],
+        "plan_waypoints": len(plan),
+        "plan_time_s": planned.plan_time_s,
+        "completed": res.completed,
+        "stop_reason": res.stop_reason,
+        "sim_time_s": sim_s,
+        "wall_time_s": wall,
+        "cpu_time_s": cpu,
+        "real_time_factor": sim_s / wall,
+        "real_time_factor_cpu": sim_s / cpu,
+        "periods": n,
+        "ut_shots": shots,
+        "breakdown_s": {
+            "robot_step (physics+contact+F/T)": sync_s - truth_s,
+            "ground-truth log (test only)": truth_s,
+            "lasers": laser_s,
+            "ut_trigger (film ray casts)": trig_s,
+            "ut_synthesis (batched)": synth_s,
+            "controller+recorder (rest)": wall - sync_s - laser_s - trig_s - synth_s,
+        },
+        "per_period_ms": {
+            "robot_step": 1e3 * (sync_s - truth_s) / n,
+            "lasers": 1e3 * laser_s / n,
+            "controller+recorder": 1e3 * (wall - sync_s - laser_s - trig_s - synth_s) / n,
+        },
+        "ut_ms_per_shot": {
+            "trigger": 1e3 * trig_s / max(shots, 1),
+            "synthesis": 1e3 * synth_s / max(shots, 1),
+        },
+        "control_period_wall_ms": {k: 1e3 * v for k, v in _pct(period_wall).items()},
+        "controller_compute_ms_scan": {
+            k: 1e3 * v for k, v in _pct(tel["loop_compute_s"][scan]).items()
+        },
+        "baseline_physics_alone": {
+            **base,
+            "real_time_factor": base["periods"] * cell.sim_robot.control_period_s / base["wall_s"],
+        },
+        "scan_over_physics": wall / base["wall_s"] * base["periods"] / max(n - 1, 1),
+        "truth": metrics,
         "goal_real_time_factor": 10.0,
     }
+    return out
 
 
 def main() -> None:
-    r = run()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", nargs=2, type=float, default=(1.0, 0.5), metavar=("W", "H"))
+    ap.add_argument("--out", type=Path, default=RESULTS / "scan.json")
+    a = ap.parse_args()
+    r = run((a.size[0], a.size[1]))
+    b = r["baseline_physics_alone"]
     rows = [
-        ("real-time factor, full scan with UT", r["with_ut"]["real_time_factor"], ">= 10"),
-        ("real-time factor, no UT (baseline)", r["without_ut"]["real_time_factor"], ""),
-        ("UT slowdown [ratio]", r["ut_slowdown_ratio"], ""),
-        ("robot+contact step [ms/period]", 1e3 * r["with_ut"]["robot_step_s_per_period"], ""),
-        ("lasers [ms/period]", 1e3 * r["with_ut"]["lasers_s_per_period"], ""),
-        ("UT synthesis [ms/shot]", 1e3 * (r["with_ut"]["ut_s_per_shot"] or 0.0), ""),
-        (
-            "controller compute mean [ms]",
-            1e3 * r["with_ut"]["controller_compute_s"]["mean"],
-            "<< 2",
-        ),
-        ("controller compute p99 [ms]", 1e3 * r["with_ut"]["controller_compute_s"]["p99"], "< 2"),
-        ("wall per 2 ms period [ms]", 1e3 * r["with_ut"]["wall_s_per_period"], "<= 0.2"),
+        ("real-time factor, full scan (wall)", r["real_time_factor"], ">= 10"),
+        ("real-time factor, full scan (CPU)", r["real_time_factor_cpu"], ""),
+        ("real-time factor, physics alone (baseline)", b["real_time_factor"], ""),
+        ("scan wall / physics-alone wall [ratio]", r["scan_over_physics"], ""),
+        ("robot step [ms/period]", r["per_period_ms"]["robot_step"], ""),
+        ("lasers [ms/period]", r["per_period_ms"]["lasers"], ""),
+        ("controller+recorder [ms/period]", r["per_period_ms"]["controller+recorder"], ""),
+        ("UT trigger [ms/shot]", r["ut_ms_per_shot"]["trigger"], ""),
+        ("UT synthesis [ms/shot]", r["ut_ms_per_shot"]["synthesis"], ""),
+        ("control period wall p50 [ms]", r["control_period_wall_ms"]["p50"], "<= 0.2"),
+        ("control period wall p99 [ms]", r["control_period_wall_ms"]["p99"], ""),
+        ("controller compute p99 [ms]", r["controller_compute_ms_scan"]["p99"], "< 2"),
     ]
-    print(f"{'metric':<44}{'value':>12}  goal")
+    print(f"{r['plan_waypoints']} waypoints, {r['sim_time_s']:.1f} s simulated, ROI {r['roi_m']}")
+    print(f"{'metric':<46}{'value':>10}  goal")
     for label, value, goal in rows:
-        print(f"{label:<44}{value:>12.3f}  {goal}")
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "scan.json").write_text(json.dumps(r, indent=2, default=float))
+        print(f"{label:<46}{value:>10.3f}  {goal}")
+    print(json.dumps(r["truth"], indent=1))
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(r, indent=2, default=float))
 
 
 if __name__ == "__main__":

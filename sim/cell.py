@@ -51,6 +51,10 @@ from .world import World, build_world
 F64 = NDArray[np.float64]
 Q_REF = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
 """An elbow-up, wrist-down reference configuration [rad]."""
+CELL_UT = UtProbeConfig(duration_s=38e-6)
+"""The cell's UT settings: the default probe with a 38 µs record (front wall at ~14 µs, the
+gates end by ~26 µs). 38 µs keeps the synthesis FFT at 4096 points; 40 µs needs 8192 and
+makes each A-scan about 5× slower."""
 
 
 @dataclass(frozen=True)
@@ -476,7 +480,7 @@ def build_cell(
         seed: Seed of every noise source.
         friction: Coulomb μ or a friction map of base-frame points (N, 3) → (N,).
         faults: Injected faults.
-        ut: UT probe settings.
+        ut: UT probe settings; default :data:`CELL_UT`.
         couplant: Couplant film model.
         patch: ``sim.physics.ContactPatch`` where the part's contact height field goes
             (default: the physics cell's choice, the surface within reach).
@@ -512,7 +516,12 @@ def build_cell(
 
     film = CouplantFilm(world, k, tool, cm)
     probe = TriggeredUtProbe(
-        mj.pose_fn("tcp"), structure, film, contact, rng=np.random.default_rng(seed + 1), config=ut
+        mj.pose_fn("tcp"),
+        structure,
+        film,
+        contact,
+        rng=np.random.default_rng(seed + 1),
+        config=ut or CELL_UT,
     )
     f = faults or Faults()
     if f.blocked_lasers:
@@ -828,6 +837,7 @@ def truth_metrics(
 
 
 __all__ = [
+    "CELL_UT",
     "Q_REF",
     "BlockedLasers",
     "ContactTruth",
