@@ -289,6 +289,25 @@ class OperatorApp:
                 client.camera.look_at = T[:3, 3] + T[:3, 2] * 0.5
                 client.camera.fov = float(fov)
 
+    def view_overview(self, target: np.ndarray) -> None:
+        """Put every client's view behind and above the robot, looking at ``target`` (3,)."""
+        t = np.asarray(target, dtype=np.float64)
+        eye = t + np.array([-1.2, -1.4, 1.0])
+        for client in self.server.get_clients().values():
+            with client.atomic():
+                client.camera.up_direction = (0.0, 0.0, 1.0)
+                client.camera.position = eye
+                client.camera.look_at = t
+                client.camera.fov = float(np.deg2rad(50.0))
+
+    def end_drawing(self) -> None:
+        """Leave region drawing: hide the board, show the cloud again."""
+        if self.draw_cb.value:
+            self.draw_cb.value = False  # type: ignore[misc]
+        if self.board is not None:
+            self.board_handle.visible = False
+            self.cloud_handle.visible = True
+
     def _on_board_click(self, event: Any) -> None:
         board, roi = self.board, self.roi
         if board is None or roi is None or not self.draw_cb.value:

@@ -125,8 +125,11 @@ class WorkflowPanels:
         if outcome.state != "succeeded" or outcome.result is None:
             raise ViewerError(f"plan job {job_id} {outcome.state}: {outcome.error}")
         plan = fetch_plan(app.api, outcome.result)
-        self.plan, self.plan_id = plan, plan.plan_id
+        self.plan, self.plan_id = plan, plan.plan_id or str(outcome.result["plan_digest"])
+        app.end_drawing()
         self.show_plan(plan)
+        if len(plan.points):
+            app.view_overview(plan.points.mean(axis=0))
         app.set_status(
             f"plan `{plan.plan_id}`: {len(plan.points)} waypoints, "
             f"{len(plan.rejected)} rejected. Press **Run scan**."

@@ -54,7 +54,8 @@ class Operator:
 
     def dismiss_notifications(self) -> None:
         """Close viser's 'software WebGL' toast so it does not cover screenshots."""
-        for btn in self.page.locator(".mantine-Notification-root button").all():
+        self.page.add_style_tag(content=".mantine-Notification-root { display: none; }")
+        for btn in self.page.locator(".mantine-Notification-closeButton").all():
             with contextlib.suppress(Exception):  # a toast may vanish on its own
                 btn.click(timeout=2000)
 
@@ -68,6 +69,9 @@ def canvas_std(page: Any) -> float:
     """Standard deviation of the WebGL canvas' grey levels (0 for a blank canvas)."""
     from PIL import Image
 
-    png = page.locator("canvas").first.screenshot()
+    # A page clip, not an element screenshot: at software-rendering frame rates the canvas
+    # never passes Playwright's "stable for two animation frames" check in time.
+    box = page.locator("canvas").first.bounding_box()
+    png = page.screenshot(clip=box, timeout=180_000)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float64)
     return float(img.std())

@@ -39,7 +39,7 @@ def test_capture_region_plan_scan_and_history(cell: Cell, chromium: Any) -> None
     op.log.append("part QR field")
     page.wait_for_timeout(500)
     op.click(op.button("Capture"), "Capture")
-    op.wait_text("Draw on image")
+    op.wait_text("Tick Draw on image")
     page.wait_for_timeout(1500)
     assert canvas_std(page) > 10.0, "the 3D canvas is blank after the capture"
     _shot(page, "01_capture")
@@ -151,14 +151,16 @@ def test_frame_rate_with_full_cloud_and_200k_triangles(cell: Cell, chromium: Any
     page = chromium.new_page(viewport=VIEWPORT)
     op = Operator(page)
     page.goto(cell.viewer_url)
-    op.wait_text("Press Capture")
+    op.wait_text("Status:")
+    op.button("Capture").wait_for(timeout=60000)
     op.dismiss_notifications()
     page.wait_for_timeout(2000)
     idle = frame_rate(page)
     app.draw_cb.value = False
     app.stride.value = 1  # the full 1280 x 720 cloud
     op.click(op.button("Capture"), "Capture")
-    op.wait_text("Draw on image")
+    op.wait_text("Tick Draw on image", timeout_s=300)
+    app.view_overview(np.array([0.8, 0.0, 0.6]))
     n = 316  # a 317 x 317 vertex grid: 2·316² = 199 712 triangles
     x, y = np.meshgrid(np.linspace(-0.5, 0.5, n + 1), np.linspace(-0.5, 0.5, n + 1))
     z = 0.05 * np.sin(8 * x) * np.cos(8 * y) + 1.2
