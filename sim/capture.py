@@ -100,6 +100,77 @@ def surface_near(world: World, station: int, p_base: F64) -> tuple[F64, F64]:
     return pts[0], mesh.face_normals[tri[0]]
 
 
+def collision_environment(world: World, station: int) -> list[Any]:
+    """python-fcl objects of the part and every obstacle in station ``station``'s base frame."""
+    from backend.planning.collision import fcl_mesh
+
+    T = world.T_base_cell(station)
+    meshes = [world.part_mesh_in_base(station)]
+    for o in world.obstacles:
+        m = o.mesh.copy()
+        m.apply_transform(T)
+        meshes.append(m)
+    return [fcl_mesh(m.vertices, m.faces) for m in meshes]
+
+
+class ConfigurationCheck:
+    """Exact (FCL) test of robot + tool configurations against a scene and themselves.
+
+    Args:
+        env: FCL objects of the part and obstacles (see :func:`collision_environment`).
+        tool: Tool calibration name.
+        margin_m: Smallest allowed distance to the environment [m].
+        self_margin_m: Smallest allowed distance between robot bodies at least three
+            links apart [m] (the planner's self-collision test).
+    """
+
+    def __init__(
+        self,
+        env: list[Any],
+        *,
+        tool: str = "cw_probe",
+        margin_m: float = 0.02,
+        self_margin_m: float = 0.01,
+    ) -> None:
+        from backend.planning.collision import FclRobot
+
+        self.env = env
+        self.robot = FclRobot(tool)
+        self.margin_m = float(margin_m)
+        self.self_margin_m = float(self_margin_m)
+
+    def free(self, q: F64) -> bool:
+        """True when configuration (6,) [rad] keeps both margins."""
+        import fcl
+
+        r = self.robot
+        r.set_configuration(q)
+        objs, prims = r.objects, r.model.primitives
+        for a, b in r.model.self_pairs:
+            res = fcl.DistanceResult()
+            if fcl.distance(objs[a], objs[b], fcl.DistanceRequest(), res) <= self.self_margin_m:
+                return False
+        for o, p in zip(objs, prims, strict=True):
+            if p.frame == 0:  # the base stands on its pedestal
+                continue
+            for e in self.env:
+                res = fcl.DistanceResult()
+                if fcl.distance(o, e, fcl.DistanceRequest(), res) <= self.margin_m:
+                    return False
+        return True
+
+
+def elbow_up(q: F64) -> NDArray[np.bool_]:
+    """(N,) True where the elbow lies above the shoulder–wrist line (configurations (N, 6))."""
+    from backend.robot import link_poses
+
+    L = link_poses(np.asarray(q, dtype=np.float64).reshape(-1, 6))
+    sh, el, wr = L[:, 2, :3, 3], L[:, 3, :3, 3], L[:, 4, :3, 3]
+    d = wr - sh
+    t = np.einsum("ni,ni->n", el - sh, d) / np.maximum(np.einsum("ni,ni->n", d, d), 1e-12)
+    return np.asarray(el[:, 2] > sh[:, 2] + t * d[:, 2])
+
+
 def reachable_camera_pose(
     target_base: F64,
     normal_base: F64,
@@ -107,24 +178,28 @@ def reachable_camera_pose(
     T_flange_camera: F64,
     *,
     q_ref: F64 = Q_REF,
+    check: ConfigurationCheck | None = None,
 ) -> tuple[F64, F64, F64]:
     """A camera pose looking at a target that the UR10e reaches, with its configuration.
 
     Views along the normal first, then tilted toward the base and rolled about the optical
-    axis until the analytic IK has a non-singular solution.
+    axis until the analytic IK has a non-singular solution that is free of collision.
+    Among a view's solutions (every branch, each joint in the wrap nearest ``q_ref``)
+    elbow-up ones come first, then the nearest to ``q_ref``.
 
     Args:
         target_base: Point (3,) to look at, base frame [m].
         normal_base: Outward surface normal (3,) there.
         distance_m: Camera stand-off from the target [m].
         T_flange_camera: Camera optical frame on the flange (4, 4).
-        q_ref: The IK branch nearest to this configuration is used.
+        q_ref: Reference configuration for the choice among IK branches.
+        check: Exact collision test (self, part and obstacles); None skips it.
 
     Returns:
         ``(T_base_camera, T_base_flange, q)`` with ``fk(q) · T_flange_camera == T_base_camera``.
 
     Raises:
-        SimError: If no tried view is reachable.
+        SimError: If no tried view is reachable (collision-free when ``check`` is given).
     """
     from backend.robot import IKStatus, fk, ik_flange, nearest_solution
 
@@ -146,20 +221,29 @@ def reachable_camera_pose(
     T_flanges = T_cams @ invert_T(T_flange_camera)
     res = ik_flange(T_flanges)
     ok = res.valid & ~res.singular
+    ref = np.asarray(q_ref, dtype=np.float64)
     for i in range(len(T_cams)):
         if res.status[i] == IKStatus.UNREACHABLE or not np.any(ok[i]):
             continue
-        sols = np.where(ok[i][:, None], res.q[i], np.nan)
-        q = nearest_solution(sols, q_ref)
-        if not np.all(np.isfinite(q)):
+        # every branch in the wrap nearest the reference
+        sols = np.stack(
+            [nearest_solution(res.q[i, b][None], ref) for b in np.nonzero(ok[i])[0]]
+        )
+        sols = sols[np.all(np.isfinite(sols), axis=1)]
+        if sols.shape[0] == 0:
             continue
-        T_flange = fk(q)[0]
-        T_cam = T_flange @ T_flange_camera
-        if not np.allclose(T_cam, T_cams[i], atol=1e-9):
-            raise SimError("IK and FK disagree on the camera pose")  # a kinematics bug
-        return T_cam, T_flange, q
+        order = np.lexsort((np.linalg.norm(sols - ref, axis=1), ~elbow_up(sols)))
+        for q in sols[order]:
+            if check is not None and not check.free(q):
+                continue
+            T_flange = fk(q)[0]
+            T_cam = T_flange @ T_flange_camera
+            if not np.allclose(T_cam, T_cams[i], atol=1e-9):
+                raise SimError("IK and FK disagree on the camera pose")  # a kinematics bug
+            return T_cam, T_flange, q
     raise SimError(
-        f"no reachable camera pose at {distance_m:.2f} m from target {np.round(target_base, 3)}",
+        f"no reachable{' collision-free' if check is not None else ''} camera pose at "
+        f"{distance_m:.2f} m from target {np.round(target_base, 3)}",
         field="look_at",
     )
 
@@ -174,6 +258,9 @@ def capture_station(
     tool: str = "cw_probe",
 ) -> Capture:
     """Take a simulated capture at a station.
+
+    The robot's configuration is collision-free (exact FCL test of arm + tool against
+    itself, the part and the obstacles, see :class:`ConfigurationCheck`).
 
     Args:
         scene: A scene, a built world, or a scene name / file.
@@ -196,8 +283,9 @@ def capture_station(
         if np.linalg.norm(p - target) > 0.05:  # not on the part: look from the base's side
             n = -target / np.linalg.norm(target)
     dist = world.scene.stations[k].distance if distance is None else float(distance)
+    check = ConfigurationCheck(collision_environment(world, k), tool=tool)
     T_base_camera, T_base_flange, q = reachable_camera_pose(
-        target, normal if look_at is None else n, dist, cal.T_flange_camera
+        target, normal if look_at is None else n, dist, cal.T_flange_camera, check=check
     )
     rng = np.random.default_rng([world.scene.camera.seed, seed])
     spec = spec_from_scene(world)
@@ -299,8 +387,11 @@ def project_points(K: F64, T_base_camera: F64, points_base: F64) -> F64:
 __all__ = [
     "DEPTH_SCALE",
     "Capture",
+    "ConfigurationCheck",
     "capture_station",
+    "collision_environment",
     "default_target",
+    "elbow_up",
     "project_points",
     "reachable_camera_pose",
     "read_capture",

@@ -240,6 +240,8 @@ def preplan(
     jump_threshold: float = 0.5,
     segment: ArrayLike | None = None,
     transition_resolution_rad: float = 0.03,
+    lift_gap_m: float = 0.03,
+    transfer_standoff_m: float = 0.02,
     robot: RobotDescription = UR10E,
 ) -> CSpacePlan:
     """Collision-free joint path over the waypoints by Alg. 3.
@@ -254,6 +256,12 @@ def preplan(
             transitions, not held to L but checked along their joint-space line (the
             contact patch moving with the tcp) at ``transition_resolution_rad``.
         transition_resolution_rad: Check resolution of transitions [rad].
+        lift_gap_m: A segment starting farther than this from the previous waypoint is
+            reached by a transfer (the executor's ``ScanConfig.lift_gap_m``): lift
+            ``transfer_standoff_m`` along the tool axis, move in a straight tcp line to
+            the same standoff over the next start, descend. That path is checked instead
+            of the joint line.
+        transfer_standoff_m: The transfer's standoff (``ScanConfig.standoff_m``) [m].
         robot: Arm description.
 
     Raises:
@@ -303,7 +311,14 @@ def preplan(
     n = int(gen[chosen])
     chain = paths[chosen, :n]
     broken = _first_bad_transition(
-        checker, chain, T_all[keep[:n], :3, 3], new_seg[:n], transition_resolution_rad
+        checker,
+        chain,
+        T_all[keep[:n]],
+        new_seg[:n],
+        transition_resolution_rad,
+        lift_gap_m=lift_gap_m,
+        standoff_m=transfer_standoff_m,
+        robot=robot,
     )
     if broken is not None:
         n = broken
@@ -345,29 +360,104 @@ def preplan(
     )
 
 
+def _transfer_states(
+    checker: CollisionChecker,
+    Ta: F64,
+    Tb: F64,
+    qa: F64,
+    qb: F64,
+    standoff_m: float,
+    step_m: float,
+    robot: RobotDescription,
+) -> tuple[F64, F64 | None, bool]:
+    """Configurations (K, 6) of a lift–move–descend transfer from pose Ta to Tb (4, 4),
+    the patch centre per configuration (NaN far from contact) and whether IK exists."""
+    ua, ub = Ta[:3, 2], Tb[:3, 2]
+    pa, pb = Ta[:3, 3], Tb[:3, 3]
+    up_a, up_b = pa - standoff_m * ua, pb - standoff_m * ub
+    k_lift = max(int(np.ceil(standoff_m / step_m)), 1) + 1
+    k_move = max(int(np.ceil(np.linalg.norm(up_b - up_a) / step_m)), 1) + 1
+    t1 = np.linspace(0.0, 1.0, k_lift)[:, None]
+    t2 = np.linspace(0.0, 1.0, k_move)[:, None]
+    pos = np.concatenate([pa + t1 * (up_a - pa), up_a + t2 * (up_b - up_a), up_b + t1 * (pb - up_b)])
+    # orientation: a's during the lift, b's during the descent, the nearer one in between
+    rot = np.concatenate(
+        [
+            np.broadcast_to(Ta[:3, :3], (k_lift, 3, 3)),
+            np.where((t2 < 0.5)[:, :, None], Ta[:3, :3], Tb[:3, :3]),
+            np.broadcast_to(Tb[:3, :3], (k_lift, 3, 3)),
+        ]
+    )
+    T = np.broadcast_to(np.eye(4), (pos.shape[0], 4, 4)).copy()
+    T[:, :3, :3], T[:, :3, 3] = rot, pos
+    ik = ik_flange(T @ invert_T(checker.tool.T_flange_tcp), robot=robot)
+    ref = np.concatenate([np.repeat(qa[None], k_lift + k_move // 2, 0)])
+    ref = np.concatenate([ref, np.repeat(qb[None], pos.shape[0] - ref.shape[0], 0)])
+    q = nearest_solution(ik.q, ref, robot=robot)
+    ok = bool(np.all(np.isfinite(q)))
+    q[0], q[-1] = qa, qb
+    patch = np.full((pos.shape[0], 3), np.nan)
+    patch[:k_lift] = pa
+    patch[-k_lift:] = pb
+    return q, patch, ok
+
+
 def _first_bad_transition(
     checker: CollisionChecker,
     chain: F64,
-    points: F64,
+    poses: F64,
     new_segment: NDArray[np.bool_],
     resolution_rad: float,
+    *,
+    lift_gap_m: float = 0.03,
+    standoff_m: float = 0.02,
+    step_m: float = 0.005,
+    robot: RobotDescription = UR10E,
 ) -> int | None:
-    """Index of the first chain step into a new segment whose joint line collides.
+    """Index of the first chain step into a new segment whose transition collides.
 
-    All transitions are checked in one batch.
+    Short steps (≤ ``lift_gap_m`` between the tcp positions) are checked along their
+    joint-space line with the contact patch moving with the tcp; longer ones along the
+    executor's lift–move–descend transfer (patch only on the lift and descent). All
+    transitions are checked in one batch.
     """
     steps = np.nonzero(new_segment)[0]
     if steps.size == 0:
         return None
+    points = poses[:, :3, 3]
     states, patch, owner = [], [], []
+    bad_ik: list[int] = []
     for p in steps:
         a, b = chain[p - 1], chain[p]
-        k = max(int(np.ceil(np.max(np.abs(b - a)) / resolution_rad)), 1) + 1
-        t = np.linspace(0.0, 1.0, k)[:, None]
-        states.append(a + t * (b - a))
-        patch.append(points[p - 1] + t * (points[p] - points[p - 1]))
-        owner.append(np.full(k, p))
-    bad = ~checker.free(np.concatenate(states), patch_centers=np.concatenate(patch))
-    if not bad.any():
-        return None
-    return int(np.concatenate(owner)[bad].min())
+        if np.linalg.norm(points[p] - points[p - 1]) > lift_gap_m:
+            q, pc, ok = _transfer_states(
+                checker, poses[p - 1], poses[p], a, b, standoff_m, step_m, robot
+            )
+            if not ok:
+                bad_ik.append(int(p))
+                continue
+            # joint steps between samples finer than the resolution
+            fine = [q[:1]]
+            fine_pc = [pc[:1]]
+            for i in range(1, q.shape[0]):
+                k = max(int(np.ceil(np.max(np.abs(q[i] - q[i - 1])) / resolution_rad)), 1)
+                t = np.linspace(0.0, 1.0, k + 1)[1:, None]
+                fine.append(q[i - 1] + t * (q[i] - q[i - 1]))
+                fine_pc.append(np.repeat(pc[i][None], k, 0))
+            states.append(np.concatenate(fine))
+            patch.append(np.concatenate(fine_pc))
+        else:
+            k = max(int(np.ceil(np.max(np.abs(b - a)) / resolution_rad)), 1) + 1
+            t = np.linspace(0.0, 1.0, k)[:, None]
+            states.append(a + t * (b - a))
+            patch.append(points[p - 1] + t * (points[p] - points[p - 1]))
+        owner.append(np.full(states[-1].shape[0], p))
+    bad = list(bad_ik)
+    if states:
+        S, Pc, O = np.concatenate(states), np.concatenate(patch), np.concatenate(owner)
+        # far from contact (NaN patch) the patch is moved out of reach
+        Pc = np.where(np.isnan(Pc), 1e6, Pc)
+        hit = ~checker.free(S, patch_centers=Pc)
+        if hit.any():
+            bad.append(int(O[hit].min()))
+    return min(bad) if bad else None

@@ -184,9 +184,9 @@ def build_sphere_model(
     fine = []
     for k, p in enumerate(prims):
         covers = [(False, box_cell_m)]
-        if p.kind == "box" and p.is_tool:
-            if np.linalg.norm(p.T_frame_prim[:3, 3] - tcp) <= contact_near_m:
-                covers.append((True, contact_cell_m))
+        near_tcp = np.linalg.norm(p.T_frame_prim[:3, 3] - tcp) <= contact_near_m
+        if p.kind == "box" and p.is_tool and near_tcp:
+            covers.append((True, contact_cell_m))
         for is_fine, cell in covers:
             c, r, ri = (
                 _capsule_spheres(p, capsule_spacing)
