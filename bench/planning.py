@@ -36,7 +36,7 @@ def _capture() -> tuple[Capture, str]:
         from backend.perception.capture import load_capture
         from sim.capture import capture_station, write_capture
 
-        cap = capture_station("hull_section", 0, distance=1.0)
+        cap = capture_station("hull_section", 0, distance=1.0)  # collision-free pose
         d = Path(tempfile.mkdtemp())
         write_capture(cap, d)
         return load_capture(d), "hull_section station 0"
@@ -84,30 +84,43 @@ def run(n_configs: int = 20000, n_fcl: int = 300, seed: int = 0) -> dict[str, An
         ik = ik_flange(T @ invert_T(checker.tool.T_flange_tcp))
         qs.append(ik.q[ik.valid])
     q = np.concatenate(qs)[:n_configs]
-    t0 = time.perf_counter()
+    checker.check(q[:2000])  # warm-up (first-touch of the field, k-d tree pages)
+    t0, c0 = time.perf_counter(), time.process_time()
     res = checker.check(q)
-    dt = time.perf_counter() - t0
+    dt, dt_cpu = time.perf_counter() - t0, time.process_time() - c0
+    t0 = time.perf_counter()
+    res_tool = checker.check(q, tool_env=False)  # arm + self only (tool once per waypoint)
+    dt_arm = time.perf_counter() - t0
     V, F = _cloud_mesh(cap)
     env = [fcl_mesh(V, F)]
     robot = FclRobot(checker.tool)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for qi in q[:n_fcl]:
         robot.set_configuration(qi)
         robot.collides(env, margin_m=checker.margin_m)
-    dt_fcl = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    dt_fcl, dt_fcl_cpu = time.perf_counter() - t0, time.process_time() - c0
+    make_plan(cap, roi)  # warm-up: imports, tool calibration
+    t0, c0 = time.perf_counter(), time.process_time()
     plan = make_plan(cap, roi)
-    plan_s = time.perf_counter() - t0
+    plan_s, plan_cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {
         "source": source,
         "n_configs": len(q),
         "collision_fraction": float(res.collides.mean()),
         "checker_configs_per_s": len(q) / dt,
+        "checker_configs_per_cpu_s": len(q) / dt_cpu,
+        "checker_arm_only_configs_per_s": len(q) / dt_arm,
+        "arm_only_collision_fraction": float(res_tool.collides.mean()),
         "fcl_loop_configs_per_s": n_fcl / dt_fcl,
+        "fcl_loop_configs_per_cpu_s": n_fcl / dt_fcl_cpu,
         "speedup": (len(q) / dt) / (n_fcl / dt_fcl),
+        "speedup_cpu": (len(q) / dt_cpu) / (n_fcl / dt_fcl_cpu),
         "checker_build_s": build_s,
         "fcl_env_triangles": int(F.shape[0]),
         "plan_total_s": plan_s,
+        "plan_cpu_s": plan_cpu,
+        "plan_rejected": int(plan.meta["n_rejected"]),
+        "plan_approach": plan.approach is not None,
         "plan_timings_ms": plan.timings_ms,
         "plan_waypoints": int(plan.meta["n_waypoints"]),
         "plan_lines": int(plan.meta["n_lines"]),
@@ -120,10 +133,14 @@ def run(n_configs: int = 20000, n_fcl: int = 300, seed: int = 0) -> dict[str, An
 def main() -> None:
     res = run()
     rows = [
-        ("checker [configs/s]", f"{res['checker_configs_per_s']:,.0f}"),
-        ("FCL loop [configs/s]", f"{res['fcl_loop_configs_per_s']:,.0f}"),
-        ("speed-up", f"{res['speedup']:.1f}x"),
-        ("plan total [s]", f"{res['plan_total_s']:.2f}"),
+        ("checker [configs/s wall]", f"{res['checker_configs_per_s']:,.0f}"),
+        ("checker [configs/s CPU]", f"{res['checker_configs_per_cpu_s']:,.0f}"),
+        ("arm+self only [cfg/s]", f"{res['checker_arm_only_configs_per_s']:,.0f}"),
+        ("FCL loop [configs/s]", f"{res['fcl_loop_configs_per_s']:,.1f}"),
+        ("speed-up (wall / CPU)", f"{res['speedup']:.0f}x / {res['speedup_cpu']:.0f}x"),
+        ("plan total [s wall]", f"{res['plan_total_s']:.2f}"),
+        ("plan total [s CPU]", f"{res['plan_cpu_s']:.2f}"),
+        ("approach / rejected", f"{res['plan_approach']} / {res['plan_rejected']}"),
         ("waypoints / lines", f"{res['plan_waypoints']} / {res['plan_lines']}"),
     ]
     print(f"planning benchmark on {res['source']}")

@@ -226,9 +226,7 @@ def reachable_camera_pose(
         if res.status[i] == IKStatus.UNREACHABLE or not np.any(ok[i]):
             continue
         # every branch in the wrap nearest the reference
-        sols = np.stack(
-            [nearest_solution(res.q[i, b][None], ref) for b in np.nonzero(ok[i])[0]]
-        )
+        sols = np.stack([nearest_solution(res.q[i, b][None], ref) for b in np.nonzero(ok[i])[0]])
         sols = sols[np.all(np.isfinite(sols), axis=1)]
         if sols.shape[0] == 0:
             continue
@@ -270,22 +268,10 @@ def capture_station(
         seed: Combined with the scene's camera seed for the noise.
         tool: Tool calibration name.
     """
-    from backend.robot import load_tool_calibration
-
     world = _as_world(scene)
     k = world.scene.station_index(station)
-    cal = load_tool_calibration(tool)
-    if look_at is None:
-        target, normal = default_target(world, k)
-    else:
-        target = np.asarray(look_at, dtype=np.float64)
-        p, n = surface_near(world, k, target)
-        if np.linalg.norm(p - target) > 0.05:  # not on the part: look from the base's side
-            n = -target / np.linalg.norm(target)
-    dist = world.scene.stations[k].distance if distance is None else float(distance)
-    check = ConfigurationCheck(collision_environment(world, k), tool=tool)
-    T_base_camera, T_base_flange, q = reachable_camera_pose(
-        target, normal if look_at is None else n, dist, cal.T_flange_camera, check=check
+    T_base_camera, T_base_flange, q = station_configuration(
+        world, k, look_at=look_at, distance=distance, tool=tool
     )
     rng = np.random.default_rng([world.scene.camera.seed, seed])
     spec = spec_from_scene(world)
@@ -302,6 +288,44 @@ def capture_station(
         station=k,
         part_base=world.part_mesh_in_base(k),
         markers_base=tuple(world.markers_in_base(k)),
+    )
+
+
+def station_configuration(
+    world: World,
+    station: int,
+    *,
+    look_at: F64 | None = None,
+    distance: float | None = None,
+    tool: str = "cw_probe",
+) -> tuple[F64, F64, F64]:
+    """The camera pose, flange pose and collision-free configuration of a station capture.
+
+    Args:
+        world: The built scene.
+        station: Station index.
+        look_at: Target (3,) in the station's base frame [m]; default: the station's view.
+        distance: Camera stand-off [m]; default: the station's ``distance``.
+        tool: Tool calibration name.
+
+    Returns:
+        ``(T_base_camera, T_base_flange, q)``, see :func:`reachable_camera_pose`.
+    """
+    from backend.robot import load_tool_calibration
+
+    k = station
+    cal = load_tool_calibration(tool)
+    if look_at is None:
+        target, normal = default_target(world, k)
+    else:
+        target = np.asarray(look_at, dtype=np.float64)
+        p, n = surface_near(world, k, target)
+        if np.linalg.norm(p - target) > 0.05:  # not on the part: look from the base's side
+            n = -target / np.linalg.norm(target)
+    dist = world.scene.stations[k].distance if distance is None else float(distance)
+    check = ConfigurationCheck(collision_environment(world, k), tool=tool)
+    return reachable_camera_pose(
+        target, normal if look_at is None else n, dist, cal.T_flange_camera, check=check
     )
 
 
@@ -395,5 +419,6 @@ __all__ = [
     "project_points",
     "reachable_camera_pose",
     "read_capture",
+    "station_configuration",
     "write_capture",
 ]

@@ -341,7 +341,9 @@ class CollisionChecker:
             flag = lb <= reach
             if not patched:
                 # a cloud point inside the primitive's inner ball: certain collision
-                sure = (ub + slack <= m.inner_radius[sph] + self.margin_m).any(axis=1)
+                sure: NDArray[np.bool_] = np.any(
+                    ub + slack <= m.inner_radius[sph] + self.margin_m, axis=1
+                )
                 collides[rows[sure]] = True
                 body[rows[sure]] = k
                 flag &= ~sure[:, None]

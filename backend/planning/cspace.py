@@ -369,7 +369,7 @@ def _transfer_states(
     standoff_m: float,
     step_m: float,
     robot: RobotDescription,
-) -> tuple[F64, F64 | None, bool]:
+) -> tuple[F64, F64, bool]:
     """Configurations (K, 6) of a lift–move–descend transfer from pose Ta to Tb (4, 4),
     the patch centre per configuration (NaN far from contact) and whether IK exists."""
     ua, ub = Ta[:3, 2], Tb[:3, 2]
@@ -379,7 +379,9 @@ def _transfer_states(
     k_move = max(int(np.ceil(np.linalg.norm(up_b - up_a) / step_m)), 1) + 1
     t1 = np.linspace(0.0, 1.0, k_lift)[:, None]
     t2 = np.linspace(0.0, 1.0, k_move)[:, None]
-    pos = np.concatenate([pa + t1 * (up_a - pa), up_a + t2 * (up_b - up_a), up_b + t1 * (pb - up_b)])
+    pos = np.concatenate(
+        [pa + t1 * (up_a - pa), up_a + t2 * (up_b - up_a), up_b + t1 * (pb - up_b)]
+    )
     # orientation: a's during the lift, b's during the descent, the nearer one in between
     rot = np.concatenate(
         [
@@ -454,10 +456,10 @@ def _first_bad_transition(
         owner.append(np.full(states[-1].shape[0], p))
     bad = list(bad_ik)
     if states:
-        S, Pc, O = np.concatenate(states), np.concatenate(patch), np.concatenate(owner)
+        S, Pc, own = np.concatenate(states), np.concatenate(patch), np.concatenate(owner)
         # far from contact (NaN patch) the patch is moved out of reach
         Pc = np.where(np.isnan(Pc), 1e6, Pc)
         hit = ~checker.free(S, patch_centers=Pc)
         if hit.any():
-            bad.append(int(O[hit].min()))
+            bad.append(int(own[hit].min()))
     return min(bad) if bad else None

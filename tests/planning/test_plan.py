@@ -1,4 +1,4 @@
-"""make_plan end to end, plan.json, the CLI command and hull_section ground truth."""
+"""make_plan end to end, plan.json and the CLI command (hull_section: test_hull_section.py)."""
 
 from __future__ import annotations
 
@@ -116,38 +116,3 @@ def test_cli_writes_plan(hull_case: HullCase, tmp_path: Path) -> None:
     )
     assert res.exit_code == 2
     assert "polygon 0 has 2 vertices" in res.output
-
-
-def test_hull_section_station_0_against_truth(tmp_path: Path) -> None:
-    sim_capture = pytest.importorskip("sim.capture")
-    import open3d as o3d
-    import trimesh
-
-    from backend.perception.capture import load_capture
-    from backend.perception.roi import Roi, rectangle
-
-    cap_sim = sim_capture.capture_station("hull_section", 0, distance=1.0)
-    sim_capture.write_capture(cap_sim, tmp_path / "hs")
-    cap = load_capture(tmp_path / "hs")
-    Z = float(np.median(cap.depth_m[cap.depth_m > 0]))
-    f = cap.intrinsics.K[0, 0]
-    w, h = 1.0 * f / Z, 0.5 * f / Z  # about 1.0 m × 0.5 m of surface
-    roi = Roi((rectangle(640 - w / 2, 360 - h / 2, 640 + w / 2, 360 + h / 2),))
-    p = make_plan(cap, roi)
-    mesh = trimesh.load_mesh(tmp_path / "hs" / "truth" / "part_base.ply", process=False)
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(
-        o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-        o3d.core.Tensor(mesh.faces.astype(np.uint32)),
-    )
-    pts = p.raster.points
-    d = rs.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
-    depth = (pts - cap.T_base_camera[:3, 3]) @ cap.T_base_camera[:3, 2]
-    s = sigma_z(depth, f)
-    print(
-        f"hull_section st0: {len(pts)} waypoints, {p.meta['n_lines']} lines, "
-        f"distance to truth [mm] median {1e3 * np.median(d):.2f} p95 {1e3 * np.percentile(d, 95):.2f} "
-        f"max {1e3 * d.max():.2f}, 3σ {1e3 * 3 * s.min():.2f}-{1e3 * 3 * s.max():.2f}; "
-        f"timings {p.timings_ms}; approach error: {p.meta['approach_error']}"
-    )
-    assert np.all(d <= 3 * s)
