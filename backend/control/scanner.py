@@ -29,6 +29,7 @@ from backend.robot import UR10E, ik_tcp, load_tool_calibration, nearest_solution
 from .acquisition import TriggeredProbe
 from .errors import ControlError, ProtectiveStopError
 from .force import ForceGains, PIState, compliant_velocity, normal_force_n, pi_force_step
+from .laser_filter import LaserPlaneFilter, angle_between
 from .orientation import (
     damped_angular_velocity,
     laser_plane_normal_tcp,
@@ -60,6 +61,10 @@ class ScanConfig:
         force: PI force gains and target.
         safety: Protective-stop limits.
         orientation_gain: Damping factor of ω̂ (thesis 0.5).
+        laser_jump_deg: Laser-plane normals that jump more than this from the last
+            accepted one are ignored until confirmed (``LaserPlaneFilter``) [deg].
+        hold_fallback_deg: While the orientation is held (fewer than 3 plausible laser
+            returns), steer toward the plan's tool axis once farther than this [deg].
         max_angular_rate_rad_s: Angular speed limit [rad/s].
         ut_spacing_m: Fire the UT probe every this much travel in contact [m].
         lift_gap_m: Segment starts farther than this from the last waypoint are
@@ -82,6 +87,8 @@ class ScanConfig:
     force: ForceGains = field(default_factory=ForceGains)
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     orientation_gain: float = 0.5
+    laser_jump_deg: float = 1.0
+    hold_fallback_deg: float = 2.0
     max_angular_rate_rad_s: float = 1.0
     ut_spacing_m: float = 0.003
     lift_gap_m: float = 0.03
@@ -165,6 +172,8 @@ class ContactScanner:
         self._cycles = 0
         self._laser: LaserReading | None = None
         self._triggered = isinstance(probe, TriggeredProbe)
+        self._filter = LaserPlaneFilter(math.radians(self.cfg.laser_jump_deg))
+        self._plan: ScanPlan | None = None
         self._shots: list[tuple[float, int, int]] = []
 
     # --- public -----------------------------------------------------------------------
@@ -172,6 +181,7 @@ class ContactScanner:
         """Execute the plan; protective stops end it early (see :class:`ScanResult`)."""
         t0 = time.perf_counter()
         self._n = len(plan)
+        self._plan = plan
         reached = np.zeros(len(plan), dtype=bool)
         reason = message = None
         try:
@@ -260,13 +270,20 @@ class ContactScanner:
         return s
 
     def _orientation_rate(self, s: RobotState) -> F64:
-        """ω̂ from the laser plane; zero (hold) with fewer than three returns."""
-        if self._laser is None:
-            return np.zeros(3)
-        n_tcp = laser_plane_normal_tcp(self._laser.points_tcp)
+        """ω̂ from the laser plane; with fewer than three plausible returns, hold (zero)
+        unless the tool is more than ``hold_fallback_deg`` off the plan's tool axis."""
+        R = s.T_base_tcp[:3, :3]
+        n_tcp = None if self._laser is None else laser_plane_normal_tcp(self._laser.points_tcp)
+        if n_tcp is not None and not self._filter.accept(R @ n_tcp):
+            n_tcp = None
         if n_tcp is None:
-            return np.zeros(3)
-        w = normal_correction(s.T_base_tcp[:3, :3], n_tcp)
+            n_plan = self._planned_normal()
+            if n_plan is None or angle_between(R[:, 2], -n_plan) <= math.radians(
+                self.cfg.hold_fallback_deg
+            ):
+                return np.zeros(3)
+            n_tcp = R.T @ n_plan
+        w = normal_correction(R, n_tcp)
         return damped_angular_velocity(
             w,
             self.timer.mean_s,
@@ -274,6 +291,15 @@ class ContactScanner:
             gain=self.cfg.orientation_gain,
             max_rate_rad_s=self.cfg.max_angular_rate_rad_s,
         )
+
+    def _planned_normal(self) -> F64 | None:
+        """Outward normal (3,) the plan gives for the current waypoint (tool poses first)."""
+        p = self._plan
+        if p is None or self._wp >= len(p):
+            return None
+        if p.tool_poses is not None:
+            return -p.tool_poses[self._wp][:3, 2]
+        return p.normals_base[self._wp]
 
     def _force_velocity(self, s: RobotState) -> F64:
         f = normal_force_n(s.wrench_tcp)
@@ -396,6 +422,7 @@ class ContactScanner:
     def _couple(self, plan: ScanPlan, i: int) -> None:
         """Force-guarded move along the waypoint's inward normal until the threshold."""
         self._progress("couple")
+        self._filter.reset()
         d = -plan.normals_base[i]
         p0 = self.robot.state().T_base_tcp[:3, 3].copy()
         while True:
@@ -469,9 +496,23 @@ class ContactScanner:
         self._free_move(T)
 
     def _transfer(self, plan: ScanPlan, i: int) -> None:
+        """Lift, move over the next segment's start, couple and settle.
+
+        The move is a joint move to the standoff configuration on the branch of the
+        plan's configuration for waypoint ``i`` (the planner changes the tool's yaw by up
+        to π between lines; a Cartesian move would take that through ``log`` near π);
+        a plan without configurations (or an unreachable standoff) moves in Cartesian space.
+        """
         self._lift()
         self._wp = i
-        self._free_move(self._target_pose(plan, i, self.cfg.standoff_m))
+        T = self._target_pose(plan, i, self.cfg.standoff_m)
+        q = np.full(6, np.nan)
+        if plan.joint_path is not None:
+            q = nearest_solution(ik_tcp(T, self.tool).q[0], plan.joint_path[i])
+        if np.all(np.isfinite(q)):
+            self._joint_move(q)
+        else:
+            self._free_move(T)
         self._couple(plan, i)
         self._settle()
 

@@ -184,3 +184,22 @@ def test_plan_parsing_accepts_the_planner_format_and_rejects_bad_input() -> None
         plan_from_dict({"waypoints": [{"p": [0, 0, 0], "n": [0, 0, 0]}]})
     with pytest.raises(PlanFormatError, match="tool_poses"):
         plan_from_dict({**doc, "tool_poses": [np.eye(4).tolist()]})
+
+
+def test_laser_plane_filter_rejects_jumps_and_confirms_real_changes() -> None:
+    from backend.control.laser_filter import LaserPlaneFilter
+
+    def n(deg: float) -> np.ndarray:
+        a = np.radians(deg)
+        return np.array([np.sin(a), 0.0, np.cos(a)])
+
+    f = LaserPlaneFilter(np.radians(1.0), confirm=3)
+    assert f.accept(n(0.0))
+    assert all(f.accept(n(0.01 * k)) for k in range(1, 50))  # a slowly turning surface
+    assert not f.accept(n(5.0))  # one beam on a hole's rim
+    assert f.accept(n(0.5))  # back on the surface: still consistent with the last
+    assert not f.accept(n(6.0)) and not f.accept(n(6.1))
+    assert f.accept(n(6.2))  # three agreeing readings: a real change
+    assert f.accept(n(6.3))
+    f.reset()
+    assert f.accept(n(40.0))

@@ -48,6 +48,26 @@ def test_hull_contact_force_and_normality(hull: tuple[Run, Any, dict[str, float]
     assert 0.0 < out.summary["probe_offset_std_mm"] <= 0.5
 
 
+def test_hull_probe_offset_is_the_true_couplant_film(
+    hull: tuple[Run, Any, dict[str, float]],
+) -> None:
+    """The front-wall offset of each A-scan is the film the cell put under the beam."""
+    run, out, _ = hull
+    poses = run.result.recorder.ascan_arrays()["T_base_tcp"]
+    w = run.cell.probe.sim._weights
+    true = np.array([np.average(run.cell.probe.film_at(T), weights=w) for T in poses])
+    meas = out.ut.offset_m
+    ok = np.isfinite(meas)
+    assert ok.mean() > 0.98
+    err = meas[ok] - true[ok]
+    print(
+        f"offset - true film: median {np.median(err) * 1e6:.1f} um, p95 |.| "
+        f"{np.percentile(np.abs(err), 95) * 1e6:.1f} um; true film std {true.std() * 1e3:.3f} mm"
+    )
+    assert np.percentile(np.abs(err), 95) < 30e-6
+    assert abs(meas[ok].std() - true[ok].std()) < 0.2 * true[ok].std() + 5e-6
+
+
 def test_hull_roi_coverage(hull: tuple[Run, Any, dict[str, float]]) -> None:
     _, _, m = hull
     assert m["roi_points"] > 1000
