@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 from backend.robot import UR10E, RobotDescription, ToolCalibration, load_tool_calibration
 
 from .errors import PlanInputError
+from .freespace import FreeSpace
 from .geometry import (
     FLANGE,
     Primitive,
@@ -182,6 +183,12 @@ class CollisionChecker:
             tool bodies when a patch centre is given [m].
         reach_m: Cloud points farther than this from the base cannot be touched and are
             dropped [m].
+        free_space: Free-space carving of the capture's depth image
+            (:class:`~backend.planning.freespace.FreeSpace`): space behind the observed
+            surface (and past the image's edge, behind the border's depth) counts as
+            occupied. ``None``: only the cloud is the environment.
+        carve_margin_m: Safety margin to that carved (unseen) space [m]; next to the
+            seen surface ``margin_m`` to the cloud still applies.
     """
 
     def __init__(
@@ -197,6 +204,8 @@ class CollisionChecker:
         band_m: float = 0.03,
         patch_radius_m: float = 0.035,
         reach_m: float = 1.75,
+        free_space: FreeSpace | None = None,
+        carve_margin_m: float = 0.0,
     ) -> None:
         if margin_m < 0 or self_margin_m < 0:
             raise PlanInputError("margins must be >= 0 m", field="margin_m")
@@ -206,6 +215,8 @@ class CollisionChecker:
         self.margin_m = float(margin_m)
         self.self_margin_m = float(self_margin_m)
         self.patch_radius_m = float(patch_radius_m)
+        self.free_space = free_space
+        self.carve_margin_m = float(carve_margin_m)
         P = np.asarray(env_points, dtype=np.float64).reshape(-1, 3)
         P = P[np.einsum("ij,ij->i", P, P) < reach_m * reach_m]
         if P.shape[0] == 0:
@@ -287,6 +298,7 @@ class CollisionChecker:
             "stage3_spheres": 0,
             "stage3_exact_spheres": 0,
             "self_exact": 0,
+            "carved": 0,
         }
 
     @property
@@ -320,6 +332,12 @@ class CollisionChecker:
         bc = bc_all[:, prims] if bc_all is not None else self._bound_centres(T, prims)
         lb1, _ = self.field.bounds(bc)
         doubt = lb1 <= m.bound_radius[prims] + margin
+        fs = self.free_space
+        carve: NDArray[np.bool_] | None = None
+        if fs is not None:
+            # stage 0: bounding spheres against the space behind the observed depth
+            carve = fs.hits(bc, m.bound_radius[prims] + self.carve_margin_m)
+            doubt |= carve
         use_patch = patch is not None and self.patch_radius_m > 0
         collides = np.zeros(n, dtype=bool)
         body = np.full(n, -1, dtype=np.int64)
@@ -339,6 +357,27 @@ class CollisionChecker:
             lb, ub = self.field.bounds(c)
             reach = m.radius[sph] + margin
             flag = lb <= reach
+            if carve is not None and fs is not None and carve[rows, col].any():
+                # a cover sphere reaching behind the observed surface: collision (tool
+                # spheres next to the contact patch: the part of their reach outside it)
+                if patched:
+                    assert patch is not None
+                    cc_ = c.reshape(-1, 3)
+                    rr_ = np.broadcast_to(m.radius[sph] + self.carve_margin_m, c.shape[:2]).reshape(
+                        -1
+                    )
+                    ww = np.repeat(patch[rows], sph.size, axis=0)
+                    qc_, qr_, empty_ = self._crescent(cc_, rr_, ww)
+                    hit_c: NDArray[np.bool_] = np.asarray(fs.hits(qc_, qr_) & ~empty_).reshape(
+                        c.shape[:2]
+                    )
+                else:
+                    hit_c = fs.hits(c, m.radius[sph] + self.carve_margin_m)
+                hit_r: NDArray[np.bool_] = np.asarray(hit_c.any(axis=1))
+                collides[rows[hit_r]] = True
+                body[rows[hit_r]] = k
+                flag &= ~hit_r[:, None]
+                self.stats["carved"] += int(hit_r.sum())
             if not patched:
                 # a cloud point inside the primitive's inner ball: certain collision
                 sure: NDArray[np.bool_] = np.any(

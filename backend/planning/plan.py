@@ -35,6 +35,7 @@ from .approach import Approach, path_free, plan_approach, time_parameterize
 from .collision import CollisionChecker
 from .cspace import CSpacePlan, Rejection, preplan
 from .errors import NoPlanError, PlanInputError
+from .freespace import FreeSpace
 from .raster import Direction, RasterPath, raster_path
 
 F64 = NDArray[np.float64]
@@ -199,6 +200,7 @@ def make_plan(
     seed: int = 0,
     robot: RobotDescription = UR10E,
     progress: Progress | None = None,
+    carve: bool = True,
 ) -> Plan:
     """Plan a raster scan of the operator's region of a capture.
 
@@ -222,6 +224,9 @@ def make_plan(
         seed: Seed of the planner's randomness.
         robot: Arm description.
         progress: Called with (fraction done, stage name).
+        carve: Treat the space behind the observed depth (and past the image's edge)
+            as occupied (:class:`~backend.planning.freespace.FreeSpace`); ``False``:
+            only the cloud is the environment.
 
     Raises:
         PlanInputError: for invalid options or an empty region.
@@ -258,7 +263,13 @@ def make_plan(
     raster = raster_path(cloud, region, direction=direction, spacing_m=spacing_m, step_m=step_m)
     t = lap("raster", t)
     say(0.35, "collision model")
-    checker = CollisionChecker(cloud.points, tool=cal, robot=robot, margin_m=margin_m)
+    checker = CollisionChecker(
+        cloud.points,
+        tool=cal,
+        robot=robot,
+        margin_m=margin_m,
+        free_space=FreeSpace.from_cloud(cloud) if carve else None,
+    )
     t = lap("collision_model", t)
     say(0.5, "configuration space")
     q_now = capture.joint_positions
@@ -307,6 +318,7 @@ def make_plan(
         "locate": locate,
         "standoff_m": standoff_m,
         "seed": seed,
+        "carve": carve,
     }
     meta = {
         "scene": capture.meta.get("scene"),

@@ -31,6 +31,7 @@ from backend.planning.collision import (  # noqa: E402
     FclRobot,
     point_segment_distance,
 )
+from backend.planning.freespace import FreeSpace  # noqa: E402
 from backend.planning.plan import Plan, make_plan  # noqa: E402
 from backend.planning.raster import raster_path  # noqa: E402
 from backend.robot import RobotModel, ik_flange  # noqa: E402
@@ -209,41 +210,40 @@ def near_part_configs(hs: HullSection, n: int, seed: int) -> np.ndarray:
     """Configurations with the tool near the ROI: waypoint poses moved along and tilted
     about the normal, every IK branch, half of them with joint-space jitter.
 
-    The pre-check knows only what the capture saw: a tool pushed through the surface
-    beyond the image's edge meets no cloud point. So only waypoints at least 150 px
-    (≈ 0.17 m) inside the image are used, and configurations with a tool body whose
-    centre falls outside the image (60 px margin) are left out (their count is printed).
+    Every sampled configuration is kept, also those whose tool or arm leaves the camera's
+    view or goes through the hull beyond the image's edge (the pre-check's free-space
+    carving must catch those).
     """
-    from backend.planning.geometry import frame_poses, primitives
-
     rng = np.random.default_rng(seed)
     r = raster_path(hs.cloud, hs.roi.mask(1280, 720), spacing_m=0.05, step_m=0.05)
-    u, v = r.pixels[:, 0], r.pixels[:, 1]
-    inner = np.nonzero((u > 150) & (u < 1280 - 150) & (v > 150) & (v < 720 - 150))[0]
     cal = load_cal()
-    tool = [p for p in primitives(cal) if p.is_tool]
-    dropped = [0]
     out: list[np.ndarray] = []
     while sum(len(x) for x in out) < n:
-        k = inner[rng.integers(0, inner.size, 256)]
+        k = rng.integers(0, len(r), 256)
         T = r.T_base_tcp[k].copy()
         T[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0, 0.35, (k.size, 3)))
         T[:, :3, 3] -= rng.uniform(-0.12, 0.25, k.size)[:, None] * T[:, :3, 2]
         ik = ik_flange(T @ invert_T(cal.T_flange_tcp))
         q = ik.q[ik.valid]
         q = q + rng.normal(0, 0.08, q.shape) * (rng.random((len(q), 1)) < 0.5)
-        F = frame_poses(q)
-        centres = np.stack([(F[:, p.frame] @ p.T_frame_prim)[:, :3, 3] for p in tool], axis=1)
-        uv = project_to_pixels(hs.cloud, centres.reshape(-1, 3)).reshape(len(q), -1, 2)
-        z = (centres - hs.capture.T_base_camera[:3, 3]) @ hs.capture.T_base_camera[:3, 2]
-        seen = np.all(
-            (uv[..., 0] > 60) & (uv[..., 0] < 1220) & (uv[..., 1] > 60) & (uv[..., 1] < 660),
-            axis=1,
-        ) & np.all(z > 0.3, axis=1)
-        out.append(q[seen])
-        dropped[0] += int((~seen).sum())
-    print(f"{dropped[0]} sampled configurations with a tool body outside the view left out")
+        out.append(q)
     return np.concatenate(out)[:n]
+
+
+def outside_view(hs: HullSection, q: np.ndarray) -> np.ndarray:
+    """(N,) True where a tool body's centre projects outside the image (60 px margin)
+    or lies closer than 0.3 m to the camera plane."""
+    from backend.planning.geometry import frame_poses, primitives
+
+    tool = [p for p in primitives(load_cal()) if p.is_tool]
+    F = frame_poses(q)
+    centres = np.stack([(F[:, p.frame] @ p.T_frame_prim)[:, :3, 3] for p in tool], axis=1)
+    uv = project_to_pixels(hs.cloud, centres.reshape(-1, 3)).reshape(len(q), -1, 2)
+    z = (centres - hs.capture.T_base_camera[:3, 3]) @ hs.capture.T_base_camera[:3, 2]
+    seen = np.all(
+        (uv[..., 0] > 60) & (uv[..., 0] < 1220) & (uv[..., 1] > 60) & (uv[..., 1] < 660), axis=1
+    ) & np.all(z > 0.3, axis=1)
+    return np.asarray(~seen)
 
 
 def load_cal():  # type: ignore[no-untyped-def]
@@ -276,19 +276,24 @@ def fcl_truth(hs: HullSection, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def compare(hs: HullSection, n: int, seed: int) -> dict[str, float]:
-    checker = CollisionChecker(hs.cloud.points)
+    checker = CollisionChecker(hs.cloud.points, free_space=FreeSpace.from_cloud(hs.cloud))
     q = near_part_configs(hs, n, seed)
     flagged = checker.check(q).collides
     env_hit, self_hit = fcl_truth(hs, q)
     truth = env_hit | self_hit
+    out = outside_view(hs, q)
     res = {
         "n": len(q),
+        "tool_outside_view": int(out.sum()),
+        "true_collisions_tool_outside_view": int((truth & out).sum()),
         "true_collisions": int(truth.sum()),
         "true_env": int(env_hit.sum()),
         "true_self": int(self_hit.sum()),
         "missed": int((truth & ~flagged).sum()),
         "false_positives": int((flagged & ~truth).sum()),
         "free": int((~truth).sum()),
+        "false_positives_tool_outside_view": int((flagged & ~truth & out).sum()),
+        "carved": int(checker.stats["carved"]),
     }
     print(res)
     return res
