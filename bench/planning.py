@@ -24,6 +24,7 @@ from backend.perception.capture import Capture  # noqa: E402
 from backend.perception.cloud import cloud_from_capture  # noqa: E402
 from backend.perception.roi import Roi, rectangle  # noqa: E402
 from backend.planning.collision import CollisionChecker, FclRobot, fcl_mesh  # noqa: E402
+from backend.planning.freespace import FreeSpace  # noqa: E402
 from backend.planning.plan import make_plan  # noqa: E402
 from backend.planning.raster import raster_path  # noqa: E402
 from backend.robot import ik_flange  # noqa: E402
@@ -70,8 +71,9 @@ def run(n_configs: int = 20000, n_fcl: int = 300, seed: int = 0) -> dict[str, An
     roi = Roi((rectangle(640 - w / 2, 360 - h / 2, 640 + w / 2, 360 + h / 2),))
     cloud = cloud_from_capture(cap)
     t0 = time.perf_counter()
-    checker = CollisionChecker(cloud.points)
+    checker = CollisionChecker(cloud.points, free_space=FreeSpace.from_cloud(cloud))
     build_s = time.perf_counter() - t0
+    cloud_only = CollisionChecker(cloud.points)
     r = raster_path(
         cloud, roi.mask(cap.intrinsics.width, cap.intrinsics.height), spacing_m=0.05, step_m=0.05
     )
@@ -88,6 +90,10 @@ def run(n_configs: int = 20000, n_fcl: int = 300, seed: int = 0) -> dict[str, An
     t0, c0 = time.perf_counter(), time.process_time()
     res = checker.check(q)
     dt, dt_cpu = time.perf_counter() - t0, time.process_time() - c0
+    cloud_only.check(q[:2000])
+    t0 = time.perf_counter()
+    res_cloud = cloud_only.check(q)
+    dt_cloud = time.perf_counter() - t0
     t0 = time.perf_counter()
     res_tool = checker.check(q, tool_env=False)  # arm + self only (tool once per waypoint)
     dt_arm = time.perf_counter() - t0
@@ -110,6 +116,8 @@ def run(n_configs: int = 20000, n_fcl: int = 300, seed: int = 0) -> dict[str, An
         "checker_configs_per_s": len(q) / dt,
         "checker_configs_per_cpu_s": len(q) / dt_cpu,
         "checker_arm_only_configs_per_s": len(q) / dt_arm,
+        "cloud_only_configs_per_s": len(q) / dt_cloud,
+        "cloud_only_collision_fraction": float(res_cloud.collides.mean()),
         "arm_only_collision_fraction": float(res_tool.collides.mean()),
         "fcl_loop_configs_per_s": n_fcl / dt_fcl,
         "fcl_loop_configs_per_cpu_s": n_fcl / dt_fcl_cpu,
@@ -136,6 +144,11 @@ def main() -> None:
         ("checker [configs/s wall]", f"{res['checker_configs_per_s']:,.0f}"),
         ("checker [configs/s CPU]", f"{res['checker_configs_per_cpu_s']:,.0f}"),
         ("arm+self only [cfg/s]", f"{res['checker_arm_only_configs_per_s']:,.0f}"),
+        ("no carving [cfg/s]", f"{res['cloud_only_configs_per_s']:,.0f}"),
+        (
+            "colliding carve / not",
+            f"{res['collision_fraction']:.3f} / {res['cloud_only_collision_fraction']:.3f}",
+        ),
         ("FCL loop [configs/s]", f"{res['fcl_loop_configs_per_s']:,.1f}"),
         ("speed-up (wall / CPU)", f"{res['speedup']:.0f}x / {res['speedup_cpu']:.0f}x"),
         ("plan total [s wall]", f"{res['plan_total_s']:.2f}"),

@@ -77,6 +77,7 @@ class FreeSpace:
         no_data_depth_m: float | None = None,
         min_depth_m: float = MIN_DEPTH_M,
         max_half_px: int = 256,
+        growth: float = 1.25,
     ) -> FreeSpace:
         """Build from a depth image (H, W) [m] (0 = no data), its K and camera pose.
 
@@ -92,6 +93,8 @@ class FreeSpace:
                 no-data rays are free.
             min_depth_m: Depths below this are no data [m].
             max_half_px: Largest footprint half-width in the pyramid [px].
+            growth: Ratio of consecutive half-widths past 3 px (a footprint is
+                over-estimated by up to this factor; fewer levels build faster).
         """
         D = np.asarray(depth_m, dtype=np.float32)
         if D.ndim != 2 or D.size == 0:
@@ -107,7 +110,7 @@ class FreeSpace:
             D = np.where(valid, D, np.float32(no_data_depth_m))
         halves = [0, 1, 2, 3]
         while halves[-1] < max_half_px:
-            halves.append(min(int(np.ceil(halves[-1] * 1.25)), max_half_px))
+            halves.append(min(int(np.ceil(halves[-1] * growth)), max_half_px))
         levels = [D.astype(np.float32)]
         for a, b in itertools.pairwise(halves):
             levels.append(minimum_filter(levels[-1], size=2 * (b - a) + 1, mode="nearest"))
