@@ -21,20 +21,23 @@ def main() -> None:
         print(f"== {name}")
         sections[name] = mod.run()
     print()
-    print(f"{'metric':<48}{'value':>14}  goal")
+    print(f"{'metric':<52}{'value':>14}  goal")
+    cap, phys, ik_ = sections["capture"], sections["physics"], sections["ik"]
     rows = [
-        ("capture 1280x720 [s]", sections["capture"].get("capture_s"), "<= 0.5"),
+        ("capture 1280x720 [s]", cap.get("capture_s"), "<= 0.5"),
+        ("capture / bare ray cast, same run [ratio]", cap.get("capture_over_raycast"), ""),
+        ("physics real-time factor, probe in contact", phys.get("real_time_factor"), ">= 10"),
         (
-            "physics real-time factor, probe in contact",
-            sections["physics"].get("real_time_factor"),
-            ">= 10",
+            "MuJoCo alone, same model [real-time factor]",
+            phys.get("mujoco_alone_real_time_factor_cpu"),
+            "",
         ),
-        ("batched IK [poses/s]", sections["ik"].get("batched_poses_per_s"), ">= 100000"),
-        ("batched IK / per-pose loop [ratio]", sections["ik"].get("speedup"), ""),
+        ("batched IK [poses/s]", ik_.get("batched_poses_per_s"), ">= 100000"),
+        ("batched IK / per-pose loop, same run [ratio]", ik_.get("ratio"), ""),
     ]
     for label, value, goal in rows:
         text = "n/a" if value is None else f"{value:,.3f}" if value < 100 else f"{value:,.0f}"
-        print(f"{label:<48}{text:>14}  {goal}")
+        print(f"{label:<52}{text:>14}  {goal}")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "sim.json").write_text(json.dumps(sections, indent=2, default=float))
 
