@@ -123,10 +123,10 @@ def run(size: tuple[float, float] = (1.0, 0.5), speed: float = 0.03) -> dict[str
     laser_s = lasers.total_s["read"]
     trig_s = probe.total_s["trigger"]
     synth_s = probe.total_s["collect"]
-    truth_s = 0.0  # the TruthLog callback runs inside sync; timed below
+    # The TruthLog callback runs inside sync: time its query alone (not appended to the log).
     t0 = time.perf_counter()
     for _ in range(200):
-        truth._on_sync(cell.sim_robot.state())
+        cell.physics.contact_state()
     truth_s = (time.perf_counter() - t0) / 200 * n
     period_wall = np.diff(np.asarray(robot.stamps))
     base = _physics_alone(tel["q"], cell.sim_robot.control_period_s)
