@@ -295,10 +295,12 @@ def _add_face_proxies(
     m = robot_model
     g = _find(m, mujoco.mjtObj.mjOBJ_GEOM, "probe_face")
     body_name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))
-    # The proxies get a child body of their own (no joint: welded to the probe, same motion
-    # and dynamics) so its bounding box is the face's and broadphase pairs it only with the
-    # tiles under the face; the probe's other geoms keep the robot collision bits.
-    body = spec.body(body_name).add_body(name="probe_face_proxies")
+    # Each proxy gets a massless child body of its own (no joint: welded to the probe, same
+    # motion and dynamics), so broadphase pairs each sphere directly with the few tiles under
+    # it: one body holding all proxies costs a midphase (BVH) traversal per tile under the
+    # face, ~40 % of the collision time on the plate. The probe's other geoms keep the
+    # robot collision bits.
+    parent = spec.body(body_name)
     half = m.geom_size[g].copy()
     R = matrix_from_quat_wxyz(m.geom_quat[g])
     # Which face of the box is the contact side: the one along tool +z (into the part).
@@ -317,6 +319,7 @@ def _add_face_proxies(
             p_geom = np.zeros(3)
             p_geom[tang[0]], p_geom[tang[1]], p_geom[axis] = a, b, sign * (half[axis] - r)
             name = f"probe_face_proxy_{i}_{j}"
+            body = parent.add_body(name=name)
             body.add_geom(
                 name=name,
                 type=mujoco.mjtGeom.mjGEOM_SPHERE,
