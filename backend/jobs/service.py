@@ -10,7 +10,7 @@ from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from backend.core.errors import InvalidInputError
-from backend.core.settings import get_settings
+from backend.core.settings import Settings, get_settings
 from backend.db.models import Job, JobState, Part
 
 from .errors import InvalidJobParamsError, JobNotFoundError, JobStateConflictError
@@ -50,6 +50,7 @@ def submit(
     part_id: str | None = None,
     timeout_s: float | None = None,
     max_attempts: int | None = None,
+    settings: Settings | None = None,
 ) -> Job:
     """Validate and insert a job in state ``queued`` (committed).
 
@@ -62,6 +63,7 @@ def submit(
         part_id: Part the job concerns, if any.
         timeout_s: Wall-clock limit in [s]; ``settings.job_timeout_s`` when omitted.
         max_attempts: Attempts when workers die; ``settings.job_max_attempts`` when omitted.
+        settings: The service's settings (defaults read from the environment when omitted).
 
     Raises:
         UnknownJobKindError, InvalidJobParamsError, InvalidInputError: Bad input (HTTP 422).
@@ -73,7 +75,8 @@ def submit(
         )
     if part_id is not None and session.get(Part, part_id) is None:
         raise InvalidInputError(f"part {part_id!r} does not exist", field="part_id")
-    attempts = get_settings().job_max_attempts if max_attempts is None else max_attempts
+    settings = settings or get_settings()
+    attempts = settings.job_max_attempts if max_attempts is None else max_attempts
     if attempts < 1:
         raise InvalidInputError(f"max_attempts must be >= 1, got {attempts}", field="max_attempts")
     job = Job(

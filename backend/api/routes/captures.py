@@ -76,7 +76,11 @@ def simulate_capture(
 ) -> dict[str, str]:
     """Take a capture in the simulated cell; returns the ``sim.capture`` job to follow."""
     job = job_service.submit(
-        session, kind="sim.capture", params=body.model_dump(), part_id=body.part_id
+        session,
+        kind="sim.capture",
+        params=body.model_dump(),
+        part_id=body.part_id,
+        settings=services.settings,
     )
     session.commit()
     services.jobs.enqueue(job.id)
