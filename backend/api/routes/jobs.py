@@ -38,7 +38,7 @@ def create_job(body: JobCreate, session: SessionDep, services: ServicesDep) -> J
         params=body.params,
         part_id=body.part_id,
         timeout_s=body.timeout_s,
-        max_attempts=services.settings.job_max_attempts,
+        settings=services.settings,
     )
     services.jobs.enqueue(job.id)
     return JobPublic.model_validate(job)

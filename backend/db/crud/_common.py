@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from datetime import datetime
 from typing import Any, TypeVar
 
 import numpy as np
@@ -12,7 +13,7 @@ from numpy.typing import ArrayLike
 from sqlalchemy.orm import Session
 
 from ..errors import InvalidRecordError, RecordConflictError, RecordNotFoundError
-from ..models import Artifact, Base, Job
+from ..models import Artifact, Base, InspectionSession, Job, Station
 
 ModelT = TypeVar("ModelT", bound=Base)
 
@@ -169,3 +170,38 @@ def same_or_conflict(
             f"{field} {given!r} contradicts {source}, which belongs to {derived!r}", field=field
         )
     return given if given is not None else derived
+
+
+def resolve_owners(
+    session: Session,
+    *,
+    station_id: str | None = None,
+    session_id: str | None = None,
+    part_id: str | None = None,
+) -> tuple[str | None, str | None]:
+    """``(session_id, part_id)`` reconciled with those the station and session rows imply.
+
+    Raises:
+        RecordNotFoundError: The station or session does not exist.
+        RecordConflictError: A given id contradicts the one its parent row carries.
+    """
+    if station_id is not None:
+        station = get_or_raise(session, Station, station_id, what="station")
+        session_id = same_or_conflict(
+            session_id, station.session_id, field="session_id", source=f"station {station_id}"
+        )
+    if session_id is not None:
+        insp = get_or_raise(session, InspectionSession, session_id, what="session")
+        part_id = same_or_conflict(
+            part_id, insp.part_id, field="part_id", source=f"session {session_id}"
+        )
+    return session_id, part_id
+
+
+def insert(session: Session, row: ModelT, *, created_at: datetime | None = None) -> ModelT:
+    """Add ``row`` (with an explicit creation time, if given) and flush it."""
+    if created_at is not None:
+        row.created_at = created_at  # type: ignore[attr-defined]
+    session.add(row)
+    session.flush()
+    return row

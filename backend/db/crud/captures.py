@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 from sqlalchemy.orm import Session
 
 from ..errors import InvalidRecordError
-from ..models import Capture, CaptureSource, InspectionSession, Part, Station
+from ..models import Capture, CaptureSource, Part
 from ._common import (
     float_list,
     get_or_raise,
@@ -19,7 +19,7 @@ from ._common import (
     page,
     pose_json,
     require_artifacts,
-    same_or_conflict,
+    resolve_owners,
 )
 
 
@@ -71,16 +71,9 @@ def create_capture(
             "a depth image needs depth_scale_m > 0 (metres per depth unit)", field="depth_scale_m"
         )
     require_artifacts(session, {"rgb_digest": rgb_digest, "depth_digest": depth_digest})
-    if station_id is not None:
-        station = get_or_raise(session, Station, station_id, what="station")
-        session_id = same_or_conflict(
-            session_id, station.session_id, field="session_id", source=f"station {station_id}"
-        )
-    if session_id is not None:
-        insp = get_or_raise(session, InspectionSession, session_id, what="session")
-        part_id = same_or_conflict(
-            part_id, insp.part_id, field="part_id", source=f"session {session_id}"
-        )
+    session_id, part_id = resolve_owners(
+        session, station_id=station_id, session_id=session_id, part_id=part_id
+    )
     if part_id is not None:
         get_or_raise(session, Part, part_id, what="part")
     row = Capture(

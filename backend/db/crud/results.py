@@ -18,12 +18,19 @@ from ..models import (
     Plan,
     Scan,
     ScanState,
-    Station,
     StitchResult,
     Twin,
     utcnow,
 )
-from ._common import get_or_raise, page, require_artifacts, require_job, same_or_conflict
+from ._common import (
+    get_or_raise,
+    insert,
+    page,
+    require_artifacts,
+    require_job,
+    resolve_owners,
+    same_or_conflict,
+)
 
 # -- plans ------------------------------------------------------------------------------
 
@@ -73,11 +80,7 @@ def create_plan(
         estimated_duration_s=estimated_duration_s,
         summary=dict(summary or {}),
     )
-    if created_at is not None:
-        row.created_at = created_at
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row, created_at=created_at)
 
 
 def get_plan(session: Session, *, plan_id: str) -> Plan:
@@ -124,16 +127,9 @@ def create_scan(
             session_id, plan.session_id, field="session_id", source=f"plan {plan_id}"
         )
         part_id = same_or_conflict(part_id, plan.part_id, field="part_id", source=f"plan {plan_id}")
-    if station_id is not None:
-        station = get_or_raise(session, Station, station_id, what="station")
-        session_id = same_or_conflict(
-            session_id, station.session_id, field="session_id", source=f"station {station_id}"
-        )
-    if session_id is not None:
-        insp = get_or_raise(session, InspectionSession, session_id, what="session")
-        part_id = same_or_conflict(
-            part_id, insp.part_id, field="part_id", source=f"session {session_id}"
-        )
+    session_id, part_id = resolve_owners(
+        session, station_id=station_id, session_id=session_id, part_id=part_id
+    )
     require_job(session, job_id)
     st = _scan_state(state)
     row = Scan(
@@ -255,11 +251,7 @@ def create_cscan(
         grid_digest=grid_digest,
         meta=dict(meta or {}),
     )
-    if created_at is not None:
-        row.created_at = created_at
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row, created_at=created_at)
 
 
 def get_cscan(session: Session, *, cscan_id: str) -> CScan:
@@ -297,11 +289,7 @@ def create_stitch_result(
         artifact_digest=artifact_digest,
         summary=dict(summary or {}),
     )
-    if created_at is not None:
-        row.created_at = created_at
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row, created_at=created_at)
 
 
 def get_stitch_result(session: Session, *, stitch_id: str) -> StitchResult:
@@ -351,11 +339,7 @@ def create_twin(
             session_id, scan.session_id, field="session_id", source=f"scan {scan_id}"
         )
         part_id = scan.part_id
-    if session_id is not None:
-        insp = get_or_raise(session, InspectionSession, session_id, what="session")
-        part_id = same_or_conflict(
-            part_id, insp.part_id, field="part_id", source=f"session {session_id}"
-        )
+    session_id, part_id = resolve_owners(session, session_id=session_id, part_id=part_id)
     require_artifacts(session, {"ply_digest": ply_digest, "glb_digest": glb_digest})
     require_job(session, job_id)
     row = Twin(
@@ -367,11 +351,7 @@ def create_twin(
         glb_digest=glb_digest,
         metrics=dict(metrics or {}),
     )
-    if created_at is not None:
-        row.created_at = created_at
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row, created_at=created_at)
 
 
 def get_twin(session: Session, *, twin_id: str) -> Twin:
