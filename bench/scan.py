@@ -126,7 +126,7 @@ def run(size: tuple[float, float] = (1.0, 0.5), speed: float = 0.03) -> dict[str
     # The TruthLog callback runs inside sync: time its query alone (not appended to the log).
     t0 = time.perf_counter()
     for _ in range(200):
-        cell.physics.contact_state()
+        cell.physics.contact_state(collisions=False)
     truth_s = (time.perf_counter() - t0) / 200 * n
     period_wall = np.diff(np.asarray(robot.stamps))
     base = _physics_alone(tel["q"], cell.sim_robot.control_period_s)

@@ -287,6 +287,9 @@ class TriggeredUtProbe:
         return self._filmc.film_m(T, self.sim.beam_points_base(T), force_n, True)
 
 
+_NOISE_BLOCK = 512
+
+
 class TcpLaserArray:
     """The tool's three lasers on a live tcp pose (implements ``backend.hardware.LaserArray``).
 
@@ -320,14 +323,22 @@ class TcpLaserArray:
         self.range_m = float(tool.laser_range)
         self.tolerance_m = float(tool.laser_range_tolerance)
         self.accuracy_m = float(tool.laser_accuracy)
+        self._rays = world.ray_batch(len(self._o_tcp))
+        self._noise = np.zeros((0, len(self._o_tcp)))
+        self._next = 0
 
     def read(self) -> LaserReading:
         T = self._T_cell_base @ self.tcp_pose()
         R, p = T[:3, :3], T[:3, 3]
-        hits = self.world.cast(self._o_tcp @ R.T + p, self._d_tcp @ R.T)
-        t = hits.t
-        ok = np.isfinite(t) & (np.abs(t - self.range_m) <= self.tolerance_m)
-        d = np.where(ok, t + self.rng.normal(0.0, self.accuracy_m, len(t)), np.nan)
+        t = self._rays.distances(self._o_tcp @ R.T + p, self._d_tcp @ R.T)
+        if self._next == len(self._noise):
+            # Drawn in blocks: the same stream as one normal per beam per read, far cheaper.
+            self._noise = self.rng.normal(0.0, self.accuracy_m, (_NOISE_BLOCK, len(t)))
+            self._next = 0
+        noise = self._noise[self._next]
+        self._next += 1
+        d = t + noise
+        d[np.abs(t - self.range_m) > self.tolerance_m] = np.nan  # also a miss (inf)
         pts = self._o_tcp + self._d_tcp * d[:, None]
         return LaserReading(distances_m=d, points_tcp=pts)
 
@@ -499,7 +510,7 @@ def build_cell(
     lasers: Any = TcpLaserArray(world, k, tool, mj.pose_fn("tcp"), rng)
 
     def contact() -> ContactTruth:
-        cs = pc.contact_state()
+        cs = pc.contact_state(collisions=False)
         return ContactTruth(
             cs.in_contact,
             cs.normal_force_n,
@@ -770,7 +781,7 @@ class TruthLog:
         cell.sim_robot.add_sync_callback(self._on_sync)
 
     def _on_sync(self, state: RobotState) -> None:
-        cs = self._pc.contact_state()
+        cs = self._pc.contact_state(collisions=False)
         self.in_contact.append(bool(cs.in_contact))
         self.normal_force_n.append(float(cs.normal_force_n))
 

@@ -192,6 +192,10 @@ class World:
         normals = ans["primitive_normals"].numpy().astype(np.float64)
         return RayHits(t, gid, normals)
 
+    def ray_batch(self, n: int) -> RayBatch:
+        """A reusable batch of ``n`` rays against the whole cell (see :class:`RayBatch`)."""
+        return RayBatch(self._raycaster, n)
+
     def surface_properties(
         self, points_cell: F64, geometry: NDArray[np.int64]
     ) -> tuple[F64, NDArray[np.bool_]]:
@@ -258,3 +262,28 @@ def affine(T: F64, points: F64) -> F64:
 def build_world(scene: Scene) -> World:
     """Place the scene's part, obstacles and stations in the cell and build the ray caster."""
     return World(scene)
+
+
+class RayBatch:
+    """``n`` rays cast again and again on preallocated buffers (a sensor's read loop).
+
+    :meth:`World.cast` allocates its input tensor and converts every output; a laser read
+    each control period only needs the hit distances of a few rays, so this keeps one
+    float32 ray buffer shared with its Open3D tensor and returns ``t_hit`` alone.
+
+    Args:
+        raycaster: The scene to cast against.
+        n: Number of rays per cast.
+    """
+
+    def __init__(self, raycaster: o3d.t.geometry.RaycastingScene, n: int) -> None:
+        self._rc = raycaster
+        self._rays = np.zeros((n, 6), dtype=np.float32)
+        self._tensor = o3d.core.Tensor.from_numpy(self._rays)  # shares the buffer
+
+    def distances(self, origins_cell: F64, dirs_cell: F64) -> F64:
+        """Hit distances (n,) [m] along unit directions (n, 3) from origins (n, 3); inf on a miss."""
+        self._rays[:, :3] = origins_cell
+        self._rays[:, 3:] = dirs_cell
+        t: F64 = self._rc.cast_rays(self._tensor)["t_hit"].numpy().astype(np.float64)
+        return t

@@ -44,7 +44,8 @@ class ContactState:
         probe_compression_m: Spring compression from rest [m].
         tcp_offset_m: Signed distance of the tcp from the centre of pressure along tool z
             [m] (> 0: the tcp lies beyond the surface, i.e. the probe is pushed in).
-        collisions: Names of robot/tool geoms (other than the face) touching the environment.
+        collisions: Names of robot/tool geoms (other than the face) touching the environment
+            (see ``PhysicsCell.robot_collisions``; empty when not asked for).
     """
 
     in_contact: bool
@@ -108,7 +109,8 @@ class ContactSolver:
         code[np.ix_(is_env, other)] = 3
         self._code = code
         self._is_env = is_env
-        ids = np.sort(np.asarray(proxy_geom_ids))
+        self.proxy_geom_ids = np.asarray(proxy_geom_ids, dtype=np.int64)
+        ids = np.sort(self.proxy_geom_ids)
         # Proxies are one contiguous id range (they are added together): a cheap test.
         self._proxy_range = (
             (int(ids[0]), int(ids[-1]))
@@ -183,13 +185,7 @@ class ContactSolver:
             fn = d.efc_force[:n] if addr[0] == 0 and addr[-1] == n - 1 else d.efc_force[addr]
         else:
             code = self._code[g1, g[:, 1]]
-            coll = code == 3
-            if coll.any():
-                gc = g[coll]
-                robot_side = np.where(self._is_env[gc[:, 0]], gc[:, 1], gc[:, 0])
-                collisions = tuple(sorted(set(robot_side.tolist())))
-            else:
-                collisions = ()
+            collisions = self._robot_side(g, code)
             idx = np.flatnonzero((code == 1) | (code == 2))
             if len(idx) == 0:
                 self._set_empty()
@@ -215,6 +211,21 @@ class ContactSolver:
             d.xfrc_applied[self.probe_body_id] = 0.0
             return
         self._update_friction(M[6].tolist(), total)
+
+    def _robot_side(self, g: NDArray[np.int32], code: NDArray[np.int8]) -> tuple[int, ...]:
+        coll = code == 3
+        if not coll.any():
+            return ()
+        gc = g[coll]
+        robot_side = np.where(self._is_env[gc[:, 0]], gc[:, 1], gc[:, 0])
+        return tuple(sorted(set(robot_side.tolist())))
+
+    def robot_side(self, data: mujoco.MjData) -> tuple[int, ...]:
+        """Robot geoms (sorted ids) in contact with the environment in ``data``'s contacts."""
+        if data.ncon == 0:
+            return ()
+        g = data.contact.geom
+        return self._robot_side(g, self._code[g[:, 0], g[:, 1]])
 
     def _update_friction(self, sums: list[float], total: float) -> None:
         """Friction of the contacts just collected at the probe's current slip.
@@ -303,12 +314,17 @@ class ContactSolver:
         """Wrench (6,) on the probe from the environment, about the tcp, in the tcp frame."""
         return np.array(self.wrench_list(T_base_tcp.tolist()))
 
-    def state(self, T_base_tcp: F64, compression_m: float) -> ContactState:
-        """Summary of the last step's contact (see :class:`ContactState`)."""
-        names = tuple(
-            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
-            for g in self.collision_geoms
-        )
+    def state(
+        self, T_base_tcp: F64, compression_m: float, collisions: tuple[str, ...] = ()
+    ) -> ContactState:
+        """Summary of the last step's contact (see :class:`ContactState`).
+
+        Args:
+            T_base_tcp: The tcp pose (4, 4) now.
+            compression_m: Spring compression [m].
+            collisions: Robot geoms touching the environment (names), passed through.
+        """
+        names = collisions
         total = self.normal_force_n
         points, forces = self.points, self.fn.copy()
         if total <= 0.0:

@@ -30,7 +30,9 @@ FrictionFn = Callable[[F64], F64]
 
 #: Collision bits (contype, conaffinity). Robot geoms never touch each other; the face
 #: proxies touch the contact tiles, obstacles and a convex part; the other robot geoms
-#: touch the height field, obstacles and a convex part (collision ground truth).
+#: touch the height field, obstacles and a convex part (collision ground truth) only with
+#: ``ContactParams.robot_collisions`` (otherwise ``PhysicsCell.robot_collisions`` checks
+#: them on demand).
 _ROBOT_BITS = (1, 0)
 _PROXY_BITS = (2, 0)
 _HFIELD_BITS = (0, 1)
@@ -53,6 +55,11 @@ class ContactParams:
         face_sphere_radius_m: Proxy sphere radius [m].
         tile_window: Contact tiles per side of the window that follows the probe.
         tile_stride: Height-field cells per contact tile side.
+        robot_collisions: Collide the arm and tool geoms (other than the face) with the part
+            and obstacles in every physics step. The arm is kinematic, so those contacts
+            move nothing; they are ground truth only, and cost 5-25 µs per control period
+            (the arm over a flat part reaches into the height field's bounding box). Off:
+            :meth:`PhysicsCell.robot_collisions` checks the same pairs on demand.
     """
 
     timestep_s: float = 0.001
@@ -64,6 +71,7 @@ class ContactParams:
     face_sphere_radius_m: float = 0.001
     tile_window: int = 11
     tile_stride: int = 1
+    robot_collisions: bool = False
 
 
 def _mesh_to_spec(spec: mujoco.MjSpec, name: str, mesh: trimesh.Trimesh) -> None:
@@ -149,6 +157,11 @@ class PhysicsCell:
         self.face_geom_id = _find(m, mujoco.mjtObj.mjOBJ_GEOM, "probe_face")
         proxy = np.array([_find(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in proxy_names])
         env = np.array([_find(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in env_names])
+        robot = np.ones(m.ngeom, dtype=bool)
+        robot[proxy] = robot[env] = robot[self.face_geom_id] = False
+        #: The arm and tool geoms that can collide with the environment (not the face).
+        self.robot_geom_ids = np.flatnonzero(robot)
+        self._check_data: mujoco.MjData | None = None
         self.contacts = ContactSolver(
             m,
             self.data,
@@ -269,9 +282,48 @@ class PhysicsCell:
         mujoco.mj_jacSite(self.model, self.data, J[:3], J[3:], self.tcp_site_id)
         return J[:, self._dof_ix].copy()
 
-    def contact_state(self) -> ContactState:
-        """Ground-truth contact of the probe with the part after the last step."""
-        return self.contacts.state(self.T_base_tcp(), self.probe_compression_m)
+    def contact_state(self, *, collisions: bool = True) -> ContactState:
+        """Ground-truth contact of the probe with the part after the last step.
+
+        Args:
+            collisions: Fill ``ContactState.collisions`` (an extra collision pass when
+                ``ContactParams.robot_collisions`` is off; loggers that only need the
+                probe contact pass False and get an empty tuple).
+        """
+        names = self.robot_collisions() if collisions else ()
+        return self.contacts.state(self.T_base_tcp(), self.probe_compression_m, names)
+
+    def robot_collisions(self) -> tuple[str, ...]:
+        """Names of the arm/tool geoms (other than the face) touching the part or obstacles now.
+
+        From the last physics step when ``ContactParams.robot_collisions`` is on; otherwise
+        one collision pass (kinematics + ``mj_collision``) on a scratch copy of the state,
+        with the robot geoms switched on and the face proxies off.
+        """
+        m = self.model
+        if self.params.robot_collisions:
+            geoms: tuple[int, ...] = self.contacts.collision_geoms
+        else:
+            d = self._check_data
+            if d is None:
+                d = self._check_data = mujoco.MjData(m)
+            d.qpos[:] = self.data.qpos
+            d.mocap_pos[:] = self.data.mocap_pos
+            d.mocap_quat[:] = self.data.mocap_quat
+            # Geom bits and the compiled per-body unions the broadphase filters on.
+            rid, pid = self.robot_geom_ids, self.contacts.proxy_geom_ids
+            rb, pb = m.geom_bodyid[rid], m.geom_bodyid[pid]
+            saved = [a.copy() for a in (m.geom_contype, m.body_contype)]
+            try:
+                m.geom_contype[rid], m.geom_contype[pid] = _ROBOT_BITS[0], 0
+                m.body_contype[pb] = 0
+                m.body_contype[rb] |= _ROBOT_BITS[0]
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_collision(m, d)
+            finally:
+                m.geom_contype[:], m.body_contype[:] = saved
+            geoms = self.contacts.robot_side(d)
+        return tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}" for g in geoms)
 
     def contact_wrench_tcp(self, T_base_tcp: F64 | None = None) -> F64:
         """Wrench (6,) the environment exerts on the probe, about the tcp, in the tcp frame.
@@ -367,7 +419,7 @@ def compose_spec(
             j.armature = 1e4
             j.damping = [0.0, 0.0, 0.0]
     for gm in spec.geoms:
-        gm.contype, gm.conaffinity = _ROBOT_BITS
+        gm.contype, gm.conaffinity = _ROBOT_BITS if params.robot_collisions else (0, 0)
         if gm.name == "probe_face":
             gm.contype, gm.conaffinity = 0, 0  # the proxies collide in its place
     proxy_names = _add_face_proxies(spec, robot_model, tool, params)

@@ -89,3 +89,26 @@ def test_friction_map_is_read_back() -> None:
     i = int((log.touched_at_s + 1.4) / PERIOD)
     ratio = -log.wrench_tcp[i:, 0].mean() / -log.wrench_tcp[i:, 2].mean()
     assert ratio == pytest.approx(0.1, abs=0.005)
+
+
+@pytest.mark.parametrize("scene", ["cfrp_plate", "hull_section"])
+def test_robot_collisions_on_demand_match_the_stepped_ground_truth(scene: str) -> None:
+    """With the arm out of the stepping collision, the on-demand check finds the same geoms."""
+    from sim.physics import ContactParams
+
+    cells = [build_physics(scene, 0, params=ContactParams(robot_collisions=on)) for on in (0, 1)]
+    p, n = surface_frame(cells[0].mesh_base, cells[0].heightfield.T_base_patch[:3, 3])
+    seen = []
+    # Clear of the part, then the tool body sunk 40 mm into it (face proxies excluded).
+    for depth in (-0.05, 0.04):
+        q = configuration_for(tool_pose_over(p, n, -depth), cells[0])
+        for cell in cells:
+            cell.reset(q)  # mj_forward: the stepping model's contacts at exactly q
+        stepped = cells[1].contacts.robot_side(cells[1].data)
+        names = tuple(cells[1].model.geom(g).name for g in stepped)
+        assert cells[0].robot_collisions() == names
+        assert cells[0].contact_state().collisions == names
+        assert cells[0].contact_state(collisions=False).collisions == ()
+        seen.append(names)
+    assert seen[0] == ()
+    assert len(seen[1]) >= 1 and all(not g.startswith("probe_face") for g in seen[1])
