@@ -132,6 +132,39 @@ def _echo_list(
     return _Echoes(np.stack(delays), np.stack(amps), np.stack(paths))
 
 
+def echo_spectra(
+    z: NDArray[np.complex128],
+    amplitude: NDArray[np.float64],
+    f0: float,
+    df: float,
+    n: int,
+    block: int = 24,
+) -> NDArray[np.complex128]:
+    """``S[s, j] = Σ_t a[s, t]·exp(-z[s, t]·(f0 + j·df))`` (S, n): T echo terms per A-scan.
+
+    Over a uniform frequency grid each exponential factors into a block of ``block``
+    exponentials and the powers of the block step,
+    ``exp(-z·(f0 + (b·B + i)·df)) = exp(-z·b·B·df) · exp(-z·(f0 + i·df))``, so the sum over
+    terms is one small matrix product per A-scan, ``(steps·a)ᵀ · base``: ``n/B + B``
+    exponentials per term instead of ``n`` and no (terms × frequencies) array; each product
+    is exact to rounding (no accumulated error).
+
+    Args:
+        z: Complex rates (S, T) [s] (attenuation·path + 2πi·delay).
+        amplitude: Term amplitudes (S, T).
+        f0: First frequency [Hz].
+        df: Frequency step [Hz].
+        n: Number of frequencies.
+        block: Exponentials per block.
+    """
+    z = np.asarray(z, dtype=np.complex128)
+    base = np.exp(-z[..., None] * (f0 + df * np.arange(block)))  # (S, T, B)
+    steps = np.exp(-z[..., None] * ((block * df) * np.arange(-(-n // block))))  # (S, T, nb)
+    steps *= np.asarray(amplitude, dtype=np.float64)[..., None]
+    out = np.matmul(steps.transpose(0, 2, 1), base)  # (S, nb, B)
+    return out.reshape(len(z), -1)[:, :n]
+
+
 def synthesize_ascans(
     structure: LocalStructure,
     couplant_offset_m: NDArray[np.float64],
@@ -224,7 +257,9 @@ def synthesize_ascans(
     band = spectrum > 1e-7 * spectrum.max()
     f_band = freqs[band]
     p_band = spectrum[band]
-    alpha = structure.material.attenuation_db_per_m_mhz * f_band / 1e6 / _DB_PER_NEPER
+    alpha_per_hz = structure.material.attenuation_db_per_m_mhz / 1e6 / _DB_PER_NEPER  # α = a_f·f
+    df = float(freqs[1] - freqs[0])
+    contiguous = bool(np.all(np.diff(np.flatnonzero(band)) == 1))
 
     echoes = _echo_list(
         structure, offset, couplant, reverberations, 4.0 * sigma_t, main_bang_amplitude
@@ -236,18 +271,22 @@ def synthesize_ascans(
     for start in range(0, n_scans, chunk):
         stop = min(start + chunk, n_scans)
         rows = slice(start * k_rays, stop * k_rays)
-        acc = np.zeros((stop - start, f_band.size), dtype=np.complex128)
-        for e in range(echoes.delay_s.shape[0]):
-            t0 = echoes.delay_s[e, rows]
-            a = echoes.amplitude[e, rows] * (t0 <= t_max)
-            if not np.any(a):
-                continue
-            a_w = (a.reshape(-1, k_rays) * weights).reshape(-1)
-            term = np.exp(
-                -np.outer(echoes.path_m[e, rows], alpha) - 2j * np.pi * np.outer(t0, f_band)
-            )
-            term *= a_w[:, None]
-            acc += term.reshape(stop - start, k_rays, -1).sum(axis=1)
+        n_blk = stop - start
+        t0 = echoes.delay_s[:, rows]  # (E, n_blk·K)
+        a = echoes.amplitude[:, rows] * (t0 <= t_max) * np.tile(weights, n_blk)
+        # exp(-α(f)·L - 2πi·f·t0) = exp(-z·f), z = a_f·L + 2πi·t0 (α is linear in f).
+        z = echoes.path_m[:, rows] * alpha_per_hz + 2j * np.pi * t0
+        keep = np.flatnonzero(np.any(a != 0.0, axis=1))  # echoes present in this block
+        z, a = z[keep], a[keep]
+        if contiguous:
+            # (E, n·K) → (n, E·K): every echo of every ray of one A-scan is one term.
+            shape = (len(keep), n_blk, k_rays)
+            z_s = z.reshape(shape).transpose(1, 0, 2).reshape(n_blk, -1)
+            a_s = a.reshape(shape).transpose(1, 0, 2).reshape(n_blk, -1)
+            acc = echo_spectra(z_s, a_s, float(f_band[0]), df, f_band.size)
+        else:
+            terms = np.exp(-z[..., None] * f_band) * a[..., None]  # (E, n·K, F)
+            acc = terms.sum(axis=0).reshape(n_blk, k_rays, -1).sum(axis=1)
         block = full[: stop - start]
         block[:] = 0.0
         block[:, band] = acc * p_band

@@ -157,3 +157,20 @@ def test_bad_inputs_name_the_field() -> None:
         synthesize_ascans(
             structure, np.zeros(3), frequency_hz=10e6, sample_rate_hz=20e6, duration_s=1e-5, rng=rng
         )
+
+
+def test_echo_spectra_equal_the_direct_sum_of_exponentials() -> None:
+    """The blocked factorisation is the plain Σ a·exp(-z·f), to rounding, for any block."""
+    from sim.ndt.ultrasound import echo_spectra
+
+    rng = np.random.default_rng(3)
+    S, T, n, f0, df = 7, 23, 301, 1.3e6, 24_414.0625
+    # Attenuation·path up to ~2e-7 s (a strong decay) and delays up to 40 µs.
+    z = rng.uniform(0, 2e-7, (S, T)) + 2j * np.pi * rng.uniform(0, 40e-6, (S, T))
+    a = rng.normal(size=(S, T))
+    f = f0 + df * np.arange(n)
+    direct = (a[..., None] * np.exp(-z[..., None] * f)).sum(axis=1)
+    for block in (1, 5, 24, 400):
+        got = echo_spectra(z, a, f0, df, n, block=block)
+        assert got.shape == (S, n)
+        assert np.abs(got - direct).max() < 1e-12 * np.abs(a).sum(axis=1).max()
