@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from sim.structure import DefectKind, LocalStructure
 
@@ -161,7 +162,10 @@ def echo_spectra(
     base = np.exp(-z[..., None] * (f0 + df * np.arange(block)))  # (S, T, B)
     steps = np.exp(-z[..., None] * ((block * df) * np.arange(-(-n // block))))  # (S, T, nb)
     steps *= np.asarray(amplitude, dtype=np.float64)[..., None]
-    out = np.matmul(steps.transpose(0, 2, 1), base)  # (S, nb, B)
+    # S small products: BLAS threads only contend (on a busy 2-core machine a threaded
+    # OpenBLAS took 1.4 s for what one thread does in 5 ms).
+    with threadpool_limits(1, user_api="blas"):
+        out = np.matmul(steps.transpose(0, 2, 1), base)  # (S, nb, B)
     return out.reshape(len(z), -1)[:, :n]
 
 
