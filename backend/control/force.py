@@ -68,7 +68,8 @@ def pi_force_step(
 
 def dominant_axis(z_tool_base: ArrayLike) -> int:
     """Index (0, 1, 2) of the base axis with the largest component of tool z."""
-    return int(np.argmax(np.abs(np.asarray(z_tool_base, dtype=np.float64))))
+    a0, a1, a2 = (abs(x) for x in np.asarray(z_tool_base, dtype=np.float64).tolist())
+    return 0 if a0 >= a1 and a0 >= a2 else (1 if a1 >= a2 else 2)
 
 
 def compliant_velocity(speed_along_z_m_s: float, z_tool_base: ArrayLike) -> F64:
@@ -80,6 +81,6 @@ def compliant_velocity(speed_along_z_m_s: float, z_tool_base: ArrayLike) -> F64:
     """
     z = np.asarray(z_tool_base, dtype=np.float64)
     k = dominant_axis(z)
-    v = np.zeros(3)
-    v[k] = speed_along_z_m_s / z[k]
-    return v
+    v = [0.0, 0.0, 0.0]
+    v[k] = speed_along_z_m_s / float(z[k])
+    return np.array(v)

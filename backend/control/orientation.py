@@ -18,13 +18,6 @@ from backend.core.transforms import so3_exp, so3_log
 F64 = NDArray[np.float64]
 
 
-def cross3(a: F64, b: F64) -> F64:
-    """Cross product of two 3-vectors (np.cross costs ~10 µs a call; this ~1 µs)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def laser_plane_normal_tcp(points_tcp: ArrayLike) -> F64 | None:
     """Outward surface normal (3,) in the tcp frame from three laser points.
 
@@ -38,16 +31,20 @@ def laser_plane_normal_tcp(points_tcp: ArrayLike) -> F64 | None:
         Unit normal (3,), or None with fewer than 3 valid, non-collinear points.
     """
     p = np.asarray(points_tcp, dtype=np.float64)
-    if p.shape != (3, 3) or not np.all(np.isfinite(p)):
+    if p.shape != (3, 3):
         return None
-    n = cross3(p[1] - p[0], p[2] - p[0])
-    norm = math.sqrt(float(np.dot(n, n)))
+    # Plain floats: this runs every control period on three points.
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = p.tolist()
+    if not math.isfinite(a0 + a1 + a2 + b0 + b1 + b2 + c0 + c1 + c2):
+        return None
+    u0, u1, u2 = b0 - a0, b1 - a1, b2 - a2
+    v0, v1, v2 = c0 - a0, c1 - a1, c2 - a2
+    n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+    norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     if norm < 1e-9:
         return None
-    n /= norm
-    if n[2] > 0.0:
-        n = -n
-    return n
+    k = -1.0 / norm if n2 > 0.0 else 1.0 / norm
+    return np.array([n0 * k, n1 * k, n2 * k])
 
 
 def minimal_rotation(a: ArrayLike, b: ArrayLike) -> F64:
@@ -84,20 +81,24 @@ def normal_correction(R_base_tcp: ArrayLike, normal_tcp: ArrayLike) -> F64:
     """``ω = log(R_s R_rᵀ)`` (3,) [rad] for ``R_s = surface_rotation(R_r, n)`` in closed form.
 
     ``R_s R_rᵀ`` is the least rotation taking tool z onto the inward normal, so its log is
-    ``atan2(|z × z_d|, z·z_d) · (z × z_d)/|z × z_d|`` (no matrix exp/log per loop).
+    ``atan2(|z × z_d|, z·z_d) · (z × z_d)/|z × z_d|`` (no matrix exp/log per loop; plain
+    floats, as it runs every control period).
     """
     R_r = np.asarray(R_base_tcp, dtype=np.float64)
-    z = R_r[:, 2]
-    z_d = -(R_r @ np.asarray(normal_tcp, dtype=np.float64))
-    axis = cross3(z, z_d)
-    s = float(np.sqrt(axis @ axis))
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_r.tolist()
+    m0, m1, m2 = np.asarray(normal_tcp, dtype=np.float64).tolist()
+    # z = R e_z, z_d = -R n (inward normal in base axes).
+    z0, z1, z2 = r02, r12, r22
+    d0 = -(r00 * m0 + r01 * m1 + r02 * m2)
+    d1 = -(r10 * m0 + r11 * m1 + r12 * m2)
+    d2 = -(r20 * m0 + r21 * m1 + r22 * m2)
+    a0, a1, a2 = z1 * d2 - z2 * d1, z2 * d0 - z0 * d2, z0 * d1 - z1 * d0
+    s = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    c = z0 * d0 + z1 * d1 + z2 * d2
     if s < 1e-12:
-        return (
-            np.zeros(3)
-            if z @ z_d > 0.0
-            else orientation_error(surface_rotation(R_r, normal_tcp), R_r)
-        )
-    return np.asarray(axis * (np.arctan2(s, float(z @ z_d)) / s), dtype=np.float64)
+        return np.zeros(3) if c > 0.0 else orientation_error(surface_rotation(R_r, normal_tcp), R_r)
+    k = math.atan2(s, c) / s
+    return np.array([a0 * k, a1 * k, a2 * k])
 
 
 def orientation_error(R_s: ArrayLike, R_r: ArrayLike) -> F64:
@@ -122,8 +123,11 @@ def damped_angular_velocity(
         gain: Damping factor (thesis: 0.5).
         max_rate_rad_s: Limit on the magnitude [rad/s].
     """
-    w = gain * np.asarray(omega, dtype=np.float64) / max(loop_mean_s + loop_std_s, 1e-6)
-    mag = float(np.sqrt(w @ w))
+    k = gain / max(loop_mean_s + loop_std_s, 1e-6)
+    w0, w1, w2 = np.asarray(omega, dtype=np.float64).tolist()
+    w0, w1, w2 = w0 * k, w1 * k, w2 * k
+    mag = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if mag > max_rate_rad_s:
-        w *= max_rate_rad_s / mag
-    return np.asarray(w, dtype=np.float64)
+        r = max_rate_rad_s / mag
+        w0, w1, w2 = w0 * r, w1 * r, w2 * r
+    return np.array([w0, w1, w2])

@@ -35,6 +35,27 @@ class SafetyLimits:
     retract_speed_m_s: float = 0.05
 
 
+_BOUNDS: dict[
+    tuple[int, float], tuple[RobotDescription, list[float], list[float], list[float]]
+] = {}
+
+
+def _bounds(robot: RobotDescription, margin: float) -> tuple[list[float], list[float], list[float]]:
+    """Joint position bounds shrunk by ``margin`` and the speed limits, as floats (cached:
+    the limits are checked every control period; the entry holds the robot, so its id
+    cannot be reused while cached)."""
+    key = (id(robot), margin)
+    b = _BOUNDS.get(key)
+    if b is None or b[0] is not robot:
+        b = _BOUNDS[key] = (
+            robot,
+            (np.asarray(robot.q_min, dtype=np.float64) + margin).tolist(),
+            (np.asarray(robot.q_max, dtype=np.float64) - margin).tolist(),
+            np.asarray(robot.v_max, dtype=np.float64).tolist(),
+        )
+    return b[1], b[2], b[3]
+
+
 def check_limits(
     *,
     force_n: float,
@@ -63,20 +84,19 @@ def check_limits(
             "contact_lost",
             f"contact lost for {lost_for_s:.3f} s (timeout {limits.contact_lost_timeout_s:g} s)",
         )
-    qa = np.asarray(q, dtype=np.float64)
-    near = (qa < robot.q_min + limits.joint_margin_rad) | (
-        qa > robot.q_max - limits.joint_margin_rad
-    )
-    if np.any(near):
-        j = int(np.flatnonzero(near)[0])
-        return (
-            "joint_limit",
-            f"joint {j} at {qa[j]:.3f} rad is within {limits.joint_margin_rad} rad of its limit",
-        )
-    ratio = np.abs(np.asarray(qd, dtype=np.float64)) / robot.v_max
-    if np.any(ratio > limits.joint_speed_fraction):
-        j = int(np.argmax(ratio))
-        return "speed_limit", f"joint {j} speed at {ratio[j]:.0%} of its limit"
+    lo, hi, vmax = _bounds(robot, limits.joint_margin_rad)
+    for j, x in enumerate(np.asarray(q, dtype=np.float64).tolist()):
+        if x < lo[j] or x > hi[j]:
+            return (
+                "joint_limit",
+                f"joint {j} at {x:.3f} rad is within {limits.joint_margin_rad} rad of its limit",
+            )
+    qd_list = np.asarray(qd, dtype=np.float64).tolist()
+    ratio = [abs(v) / m for v, m in zip(qd_list, vmax, strict=True)]
+    worst = max(ratio)
+    if worst > limits.joint_speed_fraction:
+        j = ratio.index(worst)
+        return "speed_limit", f"joint {j} speed at {worst:.0%} of its limit"
     if tcp_speed_m_s > limits.max_tcp_speed_m_s:
         return (
             "speed_limit",

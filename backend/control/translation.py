@@ -29,12 +29,17 @@ class TangentStep(NamedTuple):
     distance_m: float
 
 
+def _tangent_floats(delta: ArrayLike, R_base_tcp: ArrayLike) -> tuple[float, float, float]:
+    (x0, y0, _), (x1, y1, _), (x2, y2, _) = np.asarray(R_base_tcp, dtype=np.float64).tolist()
+    d0, d1, d2 = np.asarray(delta, dtype=np.float64).tolist()
+    a = d0 * x0 + d1 * x1 + d2 * x2
+    b = d0 * y0 + d1 * y1 + d2 * y2
+    return a * x0 + b * y0, a * x1 + b * y1, a * x2 + b * y2
+
+
 def project_tangent(delta: ArrayLike, R_base_tcp: ArrayLike) -> F64:
     """``dP_proj = (Δ·dx) dx + (Δ·dy) dy`` (Eq. 4.3) with dx, dy the tool x, y axes."""
-    R = np.asarray(R_base_tcp, dtype=np.float64)
-    d = np.asarray(delta, dtype=np.float64)
-    dx, dy = R[:, 0], R[:, 1]
-    return np.asarray(np.dot(d, dx) * dx + np.dot(d, dy) * dy, dtype=np.float64)
+    return np.array(_tangent_floats(delta, R_base_tcp))
 
 
 def tangent_velocity(
@@ -54,12 +59,13 @@ def tangent_velocity(
         speed_m_s: Target tcp speed s [m/s].
         loop_mean_s: Mean loop time t̄ [s].
     """
-    dp = project_tangent(np.asarray(p_waypoint) - np.asarray(p_tcp), R_base_tcp)
-    t = math.sqrt(float(np.dot(dp, dp)))
+    delta = np.asarray(p_waypoint, dtype=np.float64) - np.asarray(p_tcp, dtype=np.float64)
+    e0, e1, e2 = _tangent_floats(delta, R_base_tcp)
+    t = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     if t < 1e-12:
         return TangentStep(np.zeros(3), t)
-    s_c = min(t / max(loop_mean_s, 1e-6), speed_m_s)
-    return TangentStep(dp * (s_c / t), t)
+    k = min(t / max(loop_mean_s, 1e-6), speed_m_s) / t
+    return TangentStep(np.array([e0 * k, e1 * k, e2 * k]), t)
 
 
 def along_track_distance(p_tcp: ArrayLike, p_waypoint: ArrayLike, velocity: ArrayLike) -> float:
@@ -67,11 +73,13 @@ def along_track_distance(p_tcp: ArrayLike, p_waypoint: ArrayLike, velocity: Arra
 
     Returns inf for a zero velocity (no direction yet).
     """
-    v = np.asarray(velocity, dtype=np.float64)
-    n = math.sqrt(float(np.dot(v, v)))
+    v0, v1, v2 = np.asarray(velocity, dtype=np.float64).tolist()
+    n = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     if n < 1e-12:
         return float("inf")
-    return float(np.dot(np.asarray(p_waypoint) - np.asarray(p_tcp), v) / n)
+    d = np.asarray(p_waypoint, dtype=np.float64) - np.asarray(p_tcp, dtype=np.float64)
+    d0, d1, d2 = d.tolist()
+    return (d0 * v0 + d1 * v1 + d2 * v2) / n
 
 
 def waypoint_reached(distance_m: float, along_m: float, stop_radius_m: float) -> bool:
