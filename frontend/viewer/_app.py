@@ -20,6 +20,7 @@ from backend.perception.capture import Capture
 
 from . import _geometry as geo
 from ._client import ApiClient
+from ._display import DisplayDetail
 from ._roi import RoiEditor
 from ._scene import (
     RobotView,
@@ -71,6 +72,8 @@ class OperatorApp:
         self.ghost.visible = False
         self._build_gui()
         self.flow = WorkflowPanels(self)
+        self.display = DisplayDetail(self)
+        self.display.on_redraw_twin = self.flow.redraw_twin
         self.run_action("connect", self._connect)
 
     # GUI -------------------------------------------------------------------------------
@@ -82,7 +85,9 @@ class OperatorApp:
             self.scene_dd = gui.add_dropdown("Scene", options=("hull_section",))
             self.station_dd = gui.add_dropdown("Station", options=("0",))
             self.part_qr = gui.add_text("Part QR", initial_value="")
-            self.stride = gui.add_slider("Cloud stride", min=1, max=8, step=1, initial_value=2)
+            # The page keeps the cloud of every stride-th pixel; the Display panel decides how
+            # much of it reaches the browser.
+            self.stride = gui.add_slider("Cloud stride", min=1, max=8, step=1, initial_value=1)
             self.capture_btn = gui.add_button("Capture", icon=viser.Icon.CAMERA)
         with gui.add_folder("2 · Region"):
             self.draw_cb = gui.add_checkbox("Draw on image", initial_value=False)
@@ -175,6 +180,7 @@ class OperatorApp:
             self.roi = None
         for name in ("/capture", "/roi"):
             reset_group(self.server, name)
+        self.display.clear_cloud()
         self.roi_md.content = "No capture yet."
 
     def _capture(self) -> None:
@@ -232,14 +238,7 @@ class OperatorApp:
         points, colours = geo.display_cloud(
             cap.depth_m, cap.rgb, K, cap.T_base_camera, stride=int(self.stride.value)
         )
-        self.cloud_handle = self.server.scene.add_point_cloud(
-            "/capture/cloud",
-            points,
-            colours,
-            point_size=0.002,
-            precision="float32",
-            visible=not self.draw_cb.value,
-        )
+        self.cloud_handle = self.display.show_cloud(points, colours, visible=not self.draw_cb.value)
         self.board_handle = self.server.scene.add_image(
             "/capture/board",
             cap.rgb,

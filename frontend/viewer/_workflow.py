@@ -15,7 +15,7 @@ import numpy as np
 import viser
 
 from . import _geometry as geo
-from ._results import PlanView, fetch_plan, fetch_twin, tcp_positions
+from ._results import PlanView, TwinView, fetch_plan, fetch_twin, tcp_positions
 from ._scene import polyline_segments, reset_group
 from .errors import RoiEditError, ViewerError
 
@@ -70,7 +70,7 @@ class WorkflowPanels:
         self.scan_btn.on_click(lambda _: app.run_action("scan", self._scan))
         self.cancel_btn.on_click(lambda _: self._cancel())
         self.show_normals.on_update(lambda _: self._toggle_normals())
-        self.twin: Any = None
+        self.twin: TwinView | None = None
         self.layer.on_update(lambda _: self._show_layer())
         self.unscanned.on_update(lambda _: self._show_layer())
 
@@ -92,7 +92,11 @@ class WorkflowPanels:
             reset_group(self.app.server, name)
         self.plan = None
         self.plan_id = None
+        self.twin = None
         self.app.ghost.visible = False
+        display = getattr(self.app, "display", None)  # None while the page is being built
+        if display is not None:
+            display.clear_mesh()
 
     # Plan ------------------------------------------------------------------------------
 
@@ -219,15 +223,9 @@ class WorkflowPanels:
             f"force {summary.get('force_mean_n') or 0:.1f} ± {summary.get('force_std_n') or 0:.1f} N."
         )
         app.set_status(f"scan `{job_id}` succeeded; inspect the twin below.")
-        self.twin = fetch_twin(app.api, outcome.result)
-        if self.twin is not None:
-            self.layer.options = ("none", *self.twin.layers)
-            self.layer.value = self.twin.layers[0] if self.twin.layers else "none"  # type: ignore[misc]
-            self._show_layer()
-            self.pick_md.content = (
-                f"Twin: {len(self.twin.mesh.faces)} triangles; un-scanned areas magenta. "
-                "Click the twin for the values and the A-scan there."
-            )
+        twin = fetch_twin(app.api, outcome.result)
+        if twin is not None:
+            self.show_twin(twin)
 
     def _on_scan_event(self, ev: dict[str, Any]) -> None:
         kind = ev.get("type")
@@ -268,13 +266,32 @@ class WorkflowPanels:
 
     # Twin ------------------------------------------------------------------------------
 
+    def show_twin(self, twin: TwinView) -> None:
+        """Load a twin for inspection: layer choice, colours, clicks (full-resolution data)."""
+        self.twin = twin
+        self.app.display.clear_mesh()
+        self.layer.options = ("none", *twin.layers)
+        value = twin.layers[0] if twin.layers else "none"
+        if self.layer.value == value:
+            self._show_layer()
+        else:
+            self.layer.value = value  # type: ignore[misc]  # its on_update draws the twin
+        self.pick_md.content = (
+            f"Twin: {len(twin.mesh.faces):,} triangles; un-scanned areas magenta. "
+            "Click the twin for the values and the A-scan there."
+        )
+
+    def redraw_twin(self) -> None:
+        self._show_layer()
+
     def _show_layer(self) -> None:
         twin = self.twin
         if twin is None:
             return
         name = self.layer.value
         colours, (lo, hi) = twin.colours(name, show_unscanned=bool(self.unscanned.value))
-        handle = self.app.server.scene.add_mesh_trimesh("/twin/mesh", twin.mesh_with(colours))
+        # Drawn within the Display panel's budget; the click handler picks on the full mesh.
+        handle = self.app.display.show_mesh("/twin/mesh", twin.mesh, colours)
         handle.on_click(self._on_twin_click)
         unit = twin.units.get(name, "")
         self.colorbar_md.content = f"{name}: {lo:.3g} … {hi:.3g} {unit}" if name != "none" else ""
