@@ -28,6 +28,9 @@ CLOUD_BUDGET = 200_000
 MESH_BUDGET = 50_000
 """Default most twin triangles drawn."""
 
+FILL_LIGHT_INTENSITY = 0.9
+"""Ambient light standing in for the environment map's: without it back faces are black."""
+
 CLOUD_POINT_SIZE_M = 0.002
 """Drawn point size [m] (about the full cloud's spacing at the capture distance)."""
 
@@ -64,6 +67,9 @@ class DisplayDetail:
         self.on_redraw_twin: Any = None
         self.cloud_shown = 0
         self.mesh_shown = 0
+        self._fill = app.server.scene.add_light_ambient(
+            "/fill_light", intensity=FILL_LIGHT_INTENSITY
+        )
         self.configure_lighting()
         for control in (self.full_res, self.max_points, self.max_faces):
             control.on_update(lambda _: app.run_action("display", self.redraw))
@@ -80,9 +86,10 @@ class DisplayDetail:
         return None if self.full_res.value else int(self.max_faces.value) * 1000
 
     def configure_lighting(self) -> None:
-        """Cheap lighting (two lights, no shadows, no image-based light) unless ticked."""
+        """Cheap lighting (ambient and two lights, no shadows, no image-based light) unless ticked."""
         scene = self.app.server.scene
         rich = bool(self.lighting.value)
+        self._fill.visible = not rich
         scene.configure_environment_map("warehouse" if rich else None)
         scene.configure_default_lights(True, cast_shadow=rich)
 
