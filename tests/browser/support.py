@@ -75,3 +75,61 @@ def canvas_std(page: Any) -> float:
     png = page.screenshot(clip=box, timeout=180_000)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float64)
     return float(img.std())
+
+
+ORBIT_START_JS = """() => { window.__hsFrames = 0; window.__hsT0 = performance.now(); window.__hsOn = true;
+  function tick() { if (!window.__hsOn) return; window.__hsFrames++; requestAnimationFrame(tick); }
+  requestAnimationFrame(tick); }"""
+ORBIT_STOP_JS = """() => { window.__hsOn = false;
+  return window.__hsFrames * 1000 / (performance.now() - window.__hsT0); }"""
+
+
+def orbit_frame_rate(page: Any, seconds: float = 4.0) -> float:
+    """Frames per second while the operator drags the view around (left-button orbit).
+
+    viser renders on demand, so an idle page's :func:`frame_rate` mostly says how long the
+    once-a-second refresh blocks the page; while the view moves every frame is rendered,
+    and this counts them.
+    """
+    box = page.locator("canvas").first.bounding_box()
+    x0, y0 = box["x"] + 0.3 * box["width"], box["y"] + 0.5 * box["height"]
+    page.mouse.move(x0, y0)
+    page.evaluate(ORBIT_START_JS)
+    page.mouse.down()
+    t0 = time.monotonic()
+    k = 0
+    while time.monotonic() - t0 < seconds:
+        k += 1
+        page.mouse.move(x0 + 60 * np.sin(k / 5), y0 + 20 * np.cos(k / 5))
+        page.wait_for_timeout(30)
+    page.mouse.up()
+    return float(page.evaluate(ORBIT_STOP_JS))
+
+
+CHECK_ARM_JS = """(el) => { window.__hsLatency = null; const before = el.checked; let down = null;
+  document.addEventListener('pointerdown', () => { down = performance.now(); },
+                            {once: true, capture: true});
+  function poll() {
+    if (down !== null && el.checked !== before) { window.__hsLatency = performance.now() - down; }
+    else requestAnimationFrame(poll);
+  }
+  requestAnimationFrame(poll); }"""
+
+
+def checkbox_latency(page: Any, checkbox: Any, timeout_s: float = 60.0) -> float:
+    """Seconds from pressing a GUI checkbox to the first animation frame that shows it toggled."""
+    checkbox.scroll_into_view_if_needed()
+    checkbox.evaluate(CHECK_ARM_JS)
+    checkbox.click(force=True)
+    page.wait_for_function("() => window.__hsLatency !== null", timeout=timeout_s * 1000)
+    return float(page.evaluate("() => window.__hsLatency")) / 1000.0
+
+
+def text_latency(page: Any, control: Any, text: Any, timeout_s: float = 180.0) -> float:
+    """Seconds from clicking ``control`` until ``text`` (str or ``re.Pattern``) is on the page."""
+    want = page.get_by_text(text).first
+    control.scroll_into_view_if_needed()
+    t0 = time.monotonic()
+    control.click(force=True)
+    want.wait_for(timeout=timeout_s * 1000)
+    return time.monotonic() - t0

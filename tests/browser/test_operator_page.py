@@ -7,14 +7,24 @@ Page open → capture → region → plan → scan of ``hull_section``, with eve
 from __future__ import annotations
 
 import json
+import re
 import time
 from typing import Any
 
 import numpy as np
 import pytest
 
+from frontend.viewer._display import CLOUD_BUDGET, MESH_BUDGET
+
 from .conftest import ARTIFACTS, PART_QR, Cell
-from .support import Operator, canvas_std, frame_rate
+from .support import (
+    Operator,
+    canvas_std,
+    checkbox_latency,
+    frame_rate,
+    orbit_frame_rate,
+    text_latency,
+)
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -146,6 +156,78 @@ def test_jobs_page_follows_a_job_live(cell: Cell, chromium: Any) -> None:
     _shot(page, "07_jobs")
 
 
+def _wavy_twin(n: int = 316) -> Any:
+    """A twin of (n+1)² vertices and 2n² triangles (n = 316: 199 712) with NDT-like layers."""
+    import trimesh
+
+    from frontend.viewer._results import TwinView
+
+    x, y = np.meshgrid(np.linspace(-0.5, 0.5, n + 1), np.linspace(-0.5, 0.5, n + 1))
+    z = 0.05 * np.sin(8 * x) * np.cos(8 * y) + 1.2
+    verts = np.stack([x.ravel() + 0.8, y.ravel(), z.ravel()], axis=1)
+    i = (np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]).ravel()
+    faces = np.concatenate(
+        [np.stack([i, i + 1, i + n + 2], 1), np.stack([i, i + n + 2, i + n + 1], 1)]
+    )
+    r = np.hypot(x.ravel(), y.ravel())
+    layers = {"amplitude": np.cos(12 * r), "friction": 0.2 + 0.05 * x.ravel()}
+    scanned = x.ravel() < 0.3
+    return TwinView(trimesh.Trimesh(verts, faces, process=False), layers, {}, scanned)
+
+
+OVERVIEW_TARGET = np.array([0.8, 0.0, 0.8])
+
+
+def _pixel_of(page: Any, p_base: np.ndarray) -> tuple[float, float]:
+    """Page pixel of a base-frame point in the view ``view_overview(OVERVIEW_TARGET)`` sets."""
+    box = page.locator("canvas").first.bounding_box()
+    eye = OVERVIEW_TARGET + np.array([-1.2, -1.4, 1.0])
+    f = (OVERVIEW_TARGET - eye) / np.linalg.norm(OVERVIEW_TARGET - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = p_base - eye
+    t = np.tan(np.deg2rad(25.0)) * (d @ f)  # half of the 50 degree vertical field of view
+    x = (d @ r) / (t * box["width"] / box["height"])
+    y = (d @ u) / t
+    return box["x"] + 0.5 * box["width"] * (1 + x), box["y"] + 0.5 * box["height"] * (1 - y)
+
+
+def _pick_latency(page: Any, app: Any) -> float:
+    """Seconds from a click on the twin to its values in the GUI (browser ray, server pick)."""
+    app.flow.pick_md.content = "picking …"
+    page.get_by_text("picking …").wait_for(timeout=60_000)
+    x, y = _pixel_of(page, np.array([0.6, -0.2, 1.2 + 0.05 * np.sin(-1.6) * np.cos(-1.6)]))
+    t0 = time.monotonic()
+    page.mouse.click(x, y)
+    page.get_by_text(re.compile(r"Point \(0\.[56]\d\d, -0\.[12]\d\d, ")).wait_for(timeout=120_000)
+    return time.monotonic() - t0
+
+
+def _measure_level(page: Any, app: Any, name: str) -> dict[str, Any]:
+    """Frame rates, latencies of a GUI and a 3D click, a blank-canvas check at this detail."""
+    app.view_overview(OVERVIEW_TARGET)
+    page.wait_for_timeout(5000)
+    fps = frame_rate(page)
+    orbit = orbit_frame_rate(page)
+    app.view_overview(OVERVIEW_TARGET)
+    page.wait_for_timeout(2000)
+    pick = _pick_latency(page, app)
+    latency = checkbox_latency(page, page.get_by_label("Show normals"))
+    std = canvas_std(page)
+    _shot(page, f"08_fps_{name}")
+    return {
+        "cloud_points_shown": app.display.cloud_shown,
+        "twin_triangles_shown": app.display.mesh_shown,
+        "fps_raf": fps,
+        "fps_orbit": orbit,
+        "checkbox_latency_s": latency,
+        "pick_latency_s": pick,
+        "canvas_std": std,
+    }
+
+
+@pytest.mark.timeout(1200)
 def test_frame_rate_with_full_cloud_and_200k_triangles(cell: Cell, chromium: Any) -> None:
     app = cell.viewer.app
     page = chromium.new_page(viewport=VIEWPORT)
@@ -155,25 +237,34 @@ def test_frame_rate_with_full_cloud_and_200k_triangles(cell: Cell, chromium: Any
     op.button("Capture").wait_for(timeout=60000)
     op.dismiss_notifications()
     page.wait_for_timeout(2000)
-    idle = frame_rate(page)
+    idle = {"fps_raf": frame_rate(page), "fps_orbit": orbit_frame_rate(page)}
     app.draw_cb.value = False
     app.stride.value = 1  # the full 1280 x 720 cloud
     op.click(op.button("Capture"), "Capture")
     op.wait_text("Tick Draw on image", timeout_s=300)
-    app.view_overview(np.array([0.8, 0.0, 0.6]))
-    n = 316  # a 317 x 317 vertex grid: 2·316² = 199 712 triangles
-    x, y = np.meshgrid(np.linspace(-0.5, 0.5, n + 1), np.linspace(-0.5, 0.5, n + 1))
-    z = 0.05 * np.sin(8 * x) * np.cos(8 * y) + 1.2
-    verts = np.stack([x.ravel() + 0.8, y.ravel(), z.ravel()], axis=1).astype(np.float32)
-    i = np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]
-    a, b, c, d = i.ravel(), i.ravel() + 1, i.ravel() + n + 1, i.ravel() + n + 2
-    faces = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.uint32)
-    app.server.scene.add_mesh_simple("/bench/mesh", verts, faces, color=(150, 170, 200))
-    page.wait_for_timeout(5000)
-    loaded = frame_rate(page)
-    assert canvas_std(page) > 10.0
-    _shot(page, "08_fps_load")
-    app.server.scene.remove_by_name("/bench")
+    # Through the page's twin path, as after a scan: layers, un-scanned highlight, picking.
+    twin = _wavy_twin()
+    app.run_action("twin", lambda: app.flow.show_twin(twin))
+    app.last_action.result(timeout=300)
+    op.wait_text("199,712 triangles, showing", timeout_s=300)
+    levels = {"default_detail": _measure_level(page, app, "default_detail")}
+    toggle_full = text_latency(
+        page, page.get_by_label("Full resolution"), "199,712 triangles, showing all"
+    )
+    levels["full_resolution"] = _measure_level(page, app, "full_resolution")
+    levels["full_resolution"]["toggle_latency_s"] = toggle_full
+    # viser's own lighting on top (environment map, shadows): the page as it was before.
+    page.get_by_label("Shadows and reflections").click(force=True)
+    levels["full_resolution_viser_lighting"] = _measure_level(page, app, "full_viser_lighting")
+    page.get_by_label("Shadows and reflections").click(force=True)
+    toggle_default = text_latency(
+        page, page.get_by_label("Full resolution"), re.compile(r"199,712 triangles, showing \d")
+    )
+    levels["default_detail"]["toggle_latency_s"] = toggle_default
+    # Picking uses the full twin whatever is drawn: a vertical ray at a grid vertex.
+    info = twin.pick(np.array([0.8 + 0.1, 0.1, 2.0]), np.array([0.0, 0.0, -1.0]))
+    assert info is not None and "vertex" in info.markdown
+    app.flow.clear()
     result = {
         "renderer": page.evaluate(
             "() => { const g = document.createElement('canvas').getContext('webgl2');"
@@ -182,10 +273,22 @@ def test_frame_rate_with_full_cloud_and_200k_triangles(cell: Cell, chromium: Any
         ),
         "viewport": VIEWPORT,
         "cloud_points": app.cloud_points,
-        "mesh_triangles": len(faces),
-        "fps_idle_scene": idle,
-        "fps_full_cloud_and_mesh": loaded,
+        "twin_triangles": len(twin.mesh.faces),
+        "idle_scene": idle,
+        **levels,
     }
+    ARTIFACTS.mkdir(exist_ok=True)
     (ARTIFACTS / "frame_rate.json").write_text(json.dumps(result, indent=1))
+    default, full = levels["default_detail"], levels["full_resolution"]
     assert app.cloud_points > 800_000  # the full image, not a subsample
-    assert loaded > 0.0
+    assert full["cloud_points_shown"] == app.cloud_points
+    assert full["twin_triangles_shown"] == len(twin.mesh.faces)
+    assert default["cloud_points_shown"] <= CLOUD_BUDGET
+    assert default["twin_triangles_shown"] <= MESH_BUDGET
+    for level in levels.values():
+        assert level["canvas_std"] > 10.0, "blank canvas"
+    # Within the budget the page is clearly more responsive than with everything sent: the
+    # once-a-second refresh blocks it far less, and a moving view renders faster. (The
+    # orbit rate at full resolution is paced by the few drag events the page can take.)
+    assert default["fps_raf"] > 2.0 * full["fps_raf"], levels
+    assert default["fps_orbit"] > full["fps_orbit"], levels
