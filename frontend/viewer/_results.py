@@ -160,6 +160,12 @@ class TwinView:
         m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=colours)
         return m
 
+    def prepare_picking(self) -> None:
+        """Build the ray-casting structure now (a 200k-triangle twin: ~0.3 s), not on the
+        operator's first click."""
+        c = self.mesh.centroid
+        self.mesh.ray.intersects_first(c[None] + [0.0, 0.0, 1e3], np.array([[0.0, 0.0, -1.0]]))
+
     def pick(self, origin: F64, direction: F64) -> PickInfo | None:
         """Values at the first mesh hit of a ray (base frame), or None for a miss."""
         locs, _, tri = self.mesh.ray.intersects_location(

@@ -276,6 +276,7 @@ class WorkflowPanels:
             self._show_layer()
         else:
             self.layer.value = value  # type: ignore[misc]  # its on_update draws the twin
+        twin.prepare_picking()
         self.pick_md.content = (
             f"Twin: {len(twin.mesh.faces):,} triangles; un-scanned areas magenta. "
             "Click the twin for the values and the A-scan there."

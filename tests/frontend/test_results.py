@@ -74,6 +74,7 @@ def _twin_files() -> tuple[bytes, bytes]:
 def test_twin_layers_colours_and_pick() -> None:
     ply, ascans = _twin_files()
     twin = twin_from_ply(ply, ascans)
+    twin.prepare_picking()  # what the page does on load; picks below must be unaffected
     assert set(twin.layers) == {"amplitude", "friction"}
     assert twin.scanned is not None and twin.scanned.sum() == 4  # the +x face corners
     colours, (lo, hi) = twin.colours("amplitude", show_unscanned=False)
