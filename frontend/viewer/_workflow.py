@@ -17,6 +17,7 @@ import viser
 from . import _geometry as geo
 from ._results import PlanView, TwinView, fetch_plan, fetch_twin, tcp_positions
 from ._scene import polyline_segments, reset_group
+from ._twins import TwinHistoryPanel
 from .errors import RoiEditError, ViewerError
 
 if TYPE_CHECKING:
@@ -66,6 +67,7 @@ class WorkflowPanels:
             self.colorbar = gui.add_image(geo.colorbar_image(), label="colour bar")
             self.colorbar_md = gui.add_markdown("")
             self.pick_md = gui.add_markdown("Twin not available yet.")
+            self.history = TwinHistoryPanel(app)
         self.plan_btn.on_click(lambda _: app.run_action("plan", self._plan))
         self.scan_btn.on_click(lambda _: app.run_action("scan", self._scan))
         self.cancel_btn.on_click(lambda _: self._cancel())

@@ -133,6 +133,19 @@ def test_capture_region_plan_scan_and_history(cell: Cell, chromium: Any) -> None
     hist.wait_for_timeout(500)
     _shot(hist, "06_history")
 
+    if "scan" in kinds:
+        # The scan's twin is in the part's history: reopen it on the 3D page from there.
+        hist.get_by_text("digital twin of the scan").first.wait_for(timeout=20000)
+        assert hist.locator("#history li[data-kind=twin] a[data-open3d]").count() >= 1
+        page.get_by_text("Earlier twins").first.click()
+        op.button("Part's twins").click()
+        op.wait_text("1 twin of")
+        op.button("Open twin").click()
+        op.wait_text("with A-scans")
+        assert cell.viewer.app.flow.twin is not None
+        page.wait_for_timeout(1000)
+        _shot(page, "06b_earlier_twin")
+
 
 def test_jobs_page_follows_a_job_live(cell: Cell, chromium: Any) -> None:
     page = chromium.new_page(viewport=VIEWPORT)

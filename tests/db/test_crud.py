@@ -336,6 +336,9 @@ def test_part_history_in_time_order(db: Session) -> None:
     assert all(e.at.tzinfo is not None for e in history)
     assert history[0].at == T0 and history[0].title == "inspection session by ana"
     assert history[3].detail["state"] == "running"
+    # A twin names the job that made it (its result holds the A-scans) and its metrics.
+    assert history[6].detail["job_id"] == ids["job"]
+    assert history[6].detail["metrics"] == {"coverage": 0.93}
     only = crud.part_history(db, part_id=ids["part"], kinds=["scan", "twin"])
     assert [e.kind for e in only] == ["scan", "twin"]
     assert crud.part_history(db, part_id=other.id)[0].kind == "session"

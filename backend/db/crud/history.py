@@ -119,7 +119,13 @@ def _twin_entry(r: Twin) -> HistoryEntry:
         r.created_at,
         r.session_id,
         f"digital twin of the {scope}",
-        {"scan_id": r.scan_id, "ply_digest": r.ply_digest, "glb_digest": r.glb_digest},
+        {
+            "scan_id": r.scan_id,
+            "job_id": r.job_id,
+            "ply_digest": r.ply_digest,
+            "glb_digest": r.glb_digest,
+            "metrics": r.metrics,
+        },
     )
 
 
