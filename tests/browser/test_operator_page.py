@@ -300,8 +300,9 @@ def test_frame_rate_with_full_cloud_and_200k_triangles(cell: Cell, chromium: Any
     assert default["twin_triangles_shown"] <= MESH_BUDGET
     for level in levels.values():
         assert level["canvas_std"] > 10.0, "blank canvas"
-    # Within the budget the page is clearly more responsive than with everything sent: the
-    # once-a-second refresh blocks it far less, and a moving view renders faster. (The
+    # Within the budget the page is not blocked while the view is still (the page before
+    # this panel: ~1 frame/s; full resolution: 0.9-22 over the runs seen, so only the default
+    # level gets a floor), and a moving view renders faster than with everything sent. (The
     # orbit rate at full resolution is paced by the few drag events the page can take.)
-    assert default["fps_raf"] > 2.0 * full["fps_raf"], levels
+    assert default["fps_raf"] > 10.0, levels
     assert default["fps_orbit"] > full["fps_orbit"], levels
