@@ -63,7 +63,7 @@ class DisplayDetail:
         self._cloud: tuple[NDArray[np.float32], NDArray[np.uint8]] | None = None
         self._cloud_text = ""
         self._mesh_text = ""
-        self._mesh_cache: tuple[int, int | None, DisplayMesh] | None = None
+        self._mesh_cache: tuple[trimesh.Trimesh, int | None, DisplayMesh] | None = None
         self.on_redraw_twin: Any = None
         self.cloud_shown = 0
         self.mesh_shown = 0
@@ -123,10 +123,11 @@ class DisplayDetail:
         """The display version of ``mesh`` within the triangle budget (cached per mesh)."""
         budget = self.mesh_budget
         cached = self._mesh_cache
-        if cached is not None and cached[0] == id(mesh) and cached[1] == budget:
+        # Keyed on the mesh object itself (held), so a new mesh can never reuse a stale entry.
+        if cached is not None and cached[0] is mesh and cached[1] == budget:
             return cached[2]
         dm = decimate_mesh(mesh.vertices, mesh.faces, max_faces=budget)
-        self._mesh_cache = (id(mesh), budget, dm)
+        self._mesh_cache = (mesh, budget, dm)
         return dm
 
     def show_mesh(
