@@ -22,8 +22,11 @@ if TYPE_CHECKING:
 
     from ._app import OperatorApp
 
-CLOUD_BUDGET = 200_000
-"""Default most cloud points drawn: a 1280 × 720 capture has ~870k."""
+CLOUD_BUDGET = 100_000
+"""Default most cloud points drawn: a 1280 × 720 capture has ~870k. Points are what costs
+most under software rendering (orbiting with a 50k-triangle twin, one page, quiet machine:
+200k points 5.2 frames/s, 100k 8.6, 50k 10.3); 100k still spaces them ~2.5 mm over a
+1 × 0.6 m view."""
 
 MESH_BUDGET = 50_000
 """Default most twin triangles drawn."""
