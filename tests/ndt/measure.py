@@ -13,7 +13,6 @@ from scipy import ndimage
 from backend.ndt import (
     contact_time,
     cscan_grid,
-    depth_from_tof,
     front_wall,
     gate,
     probe_offset_m,
@@ -21,12 +20,18 @@ from backend.ndt import (
     tap_metrics,
     window_length_s,
 )
-from sim.ndt import SimTapTester, SimUltrasonicProbe, TapperParams, UtProbeConfig, synthesize_ascans
+from sim.ndt import SimTapTester, SimUltrasonicProbe, TapperParams, UtProbeConfig
 from sim.ndt import contact_stiffness as model_stiffness
 from sim.structure import CFRP, DefectKind
-from tests.ndt.structures import HullPanel, RectDefect, flat_cfrp
+from tests.ndt.structures import (
+    FS_UT,
+    HullPanel,
+    RectDefect,
+    first_echo_depth,
+    flat_cfrp,
+    line_scans,
+)
 
-FS_UT = 100e6
 FS_TAP = 500e3
 
 
@@ -37,27 +42,8 @@ def ut_line(frequency_hz: float) -> dict[str, float]:
     ]
     x = np.arange(0.0, 0.09, 0.001)
     structure = flat_cfrp(np.stack([x, np.zeros_like(x)], axis=1), defects)
-    rng = np.random.default_rng(0)
-    film = np.abs(rng.normal(0.0, 0.36e-3, x.size))
-    scans = synthesize_ascans(
-        structure,
-        0.010 + film,
-        frequency_hz=frequency_hz,
-        sample_rate_hz=FS_UT,
-        duration_s=40e-6,
-        rng=rng,
-    )
-    fw = front_wall(scans, sample_rate_hz=FS_UT, search_end_s=20e-6)
-    first = gate(
-        scans,
-        0.6e-6,
-        6e-6,
-        sample_rate_hz=FS_UT,
-        trigger_s=fw.time_of_flight_s,
-        mode="first",
-        threshold=1.5e-3,
-    )
-    depth = depth_from_tof(first.time_of_flight_s, velocity_m_s=CFRP.velocity_m_s)
+    film, scans = line_scans(structure, 0.010, frequency_hz, np.random.default_rng(0))
+    fw, depth = first_echo_depth(scans, CFRP.velocity_m_s)
     back = gate(scans, 4.2e-6, 5.3e-6, sample_rate_hz=FS_UT, trigger_s=fw.time_of_flight_s)
     d = structure.defect_kind != 0
     return {

@@ -7,7 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.ndt import GateResult, depth_from_tof, front_wall, gate
+from sim.ndt import synthesize_ascans
 from sim.structure import CFRP, GFRP, DefectKind, LocalStructure
+
+FS_UT = 100e6
+"""Digitiser rate of the synthetic A-scan lines [Hz]."""
+
+FIRST_ECHO_THRESHOLD = 1.5e-3
+"""First-echo threshold: well above the noise envelope, below the 10 MHz back wall."""
 
 
 @dataclass(frozen=True)
@@ -74,3 +82,37 @@ class HullPanel:
             depth[inside] = d.depth_m
             kind[inside] = int(d.kind)
         return LocalStructure(GFRP, thickness, depth, kind, stiff, core)
+
+
+def line_scans(
+    structure: LocalStructure, delay_m: float, frequency_hz: float, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A-scans (N, S) of a line of probe positions over ``structure`` with a random couplant
+    film (|N(0, 0.36 mm)|, the thesis's offset spread) on top of the delay path; (film, scans)."""
+    film = np.abs(rng.normal(0.0, 0.36e-3, len(structure)))
+    scans = synthesize_ascans(
+        structure,
+        delay_m + film,
+        frequency_hz=frequency_hz,
+        sample_rate_hz=FS_UT,
+        duration_s=40e-6,
+        rng=rng,
+    )
+    return film, scans
+
+
+def first_echo_depth(
+    scans: NDArray[np.float64], velocity_m_s: float
+) -> tuple[GateResult, NDArray[np.float64]]:
+    """Front wall and the depth (N,) [m] of the first echo after it (back wall or defect)."""
+    fw = front_wall(scans, sample_rate_hz=FS_UT, search_end_s=20e-6)
+    first = gate(
+        scans,
+        0.6e-6,
+        6e-6,
+        sample_rate_hz=FS_UT,
+        trigger_s=fw.time_of_flight_s,
+        mode="first",
+        threshold=FIRST_ECHO_THRESHOLD,
+    )
+    return fw, depth_from_tof(first.time_of_flight_s, velocity_m_s=velocity_m_s)

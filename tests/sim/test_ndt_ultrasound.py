@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backend.ndt import depth_from_tof, front_wall, gate, probe_offset_m
+from backend.ndt import front_wall, gate, probe_offset_m
 from sim.ndt import NdtSimError, synthesize_ascans
 from sim.ndt.ultrasound import WATER_WEDGE
 from sim.structure import CFRP, DefectKind, LocalStructure
-from tests.ndt.structures import RectDefect, flat_cfrp
+from tests.ndt.structures import RectDefect, first_echo_depth, flat_cfrp, line_scans
 
 FS = 100e6
 DELAY = 0.010
@@ -17,8 +17,6 @@ DEFECTS = [
     RectDefect(0.020, 0.035, -1.0, 1.0, 0.0020, DefectKind.delamination),
     RectDefect(0.055, 0.070, -1.0, 1.0, 0.0045, DefectKind.delamination),
 ]
-# Echo thresholds: well above the noise envelope, below the 10 MHz back wall.
-FIRST_ECHO_THRESHOLD = 1.5e-3
 
 
 def _line(
@@ -27,37 +25,17 @@ def _line(
     x = np.arange(0.0, 0.09, 0.001)
     xy = np.stack([x, np.zeros_like(x)], axis=1)
     structure = flat_cfrp(xy, DEFECTS)
-    rng = np.random.default_rng(seed)
-    film = np.abs(rng.normal(0.0, 0.36e-3, x.size))
-    scans = synthesize_ascans(
-        structure,
-        DELAY + film,
-        frequency_hz=frequency_hz,
-        sample_rate_hz=FS,
-        duration_s=40e-6,
-        rng=rng,
-    )
+    film, scans = line_scans(structure, DELAY, frequency_hz, np.random.default_rng(seed))
     return x, structure, film, scans
 
 
 @pytest.mark.parametrize("frequency_hz", [5e6, 10e6])
 def test_gates_find_back_wall_and_defects(frequency_hz: float) -> None:
     _x, structure, film, scans = _line(frequency_hz)
-    fw = front_wall(scans, sample_rate_hz=FS, search_end_s=20e-6)
+    fw, depth = first_echo_depth(scans, CFRP.velocity_m_s)
     # Front-wall probe offset: the couplant film within noise (a few µm).
     offset = probe_offset_m(fw.time_of_flight_s, delay_path_m=DELAY)
     assert np.max(np.abs(offset - film)) < 5e-6
-
-    first = gate(
-        scans,
-        0.6e-6,
-        6e-6,
-        sample_rate_hz=FS,
-        trigger_s=fw.time_of_flight_s,
-        mode="first",
-        threshold=FIRST_ECHO_THRESHOLD,
-    )
-    depth = depth_from_tof(first.time_of_flight_s, velocity_m_s=CFRP.velocity_m_s)
     defect = structure.defect_kind != 0
     assert np.all(np.isfinite(depth))
     assert np.max(np.abs(depth[~defect] - 0.007)) < 0.1e-3

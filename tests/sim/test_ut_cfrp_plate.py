@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backend.ndt import depth_from_tof, front_wall, gate
-from sim.ndt import synthesize_ascans
+from backend.ndt import gate
 from sim.scene import load_scene
 from sim.world import build_world
+from tests.ndt.structures import first_echo_depth, line_scans
 
 FS = 100e6
 WEDGE_DELAY_M = 0.010
@@ -34,27 +34,10 @@ def test_line_of_ascans_shows_back_wall_and_defect(
     x = np.arange(cx - 0.08, cx + 0.08, 0.002)
     points = np.stack([x, np.full_like(x, cy), np.zeros_like(x)], axis=1)
     structure = plate.structure_at(points)
-    rng = np.random.default_rng(7 + defect_index)
-    film = np.abs(rng.normal(0.0, 0.36e-3, x.size))
-    scans = synthesize_ascans(
-        structure,
-        WEDGE_DELAY_M + film,
-        frequency_hz=frequency_hz,
-        sample_rate_hz=FS,
-        duration_s=40e-6,
-        rng=rng,
+    _film, scans = line_scans(
+        structure, WEDGE_DELAY_M, frequency_hz, np.random.default_rng(7 + defect_index)
     )
-    fw = front_wall(scans, sample_rate_hz=FS, search_end_s=20e-6)
-    first = gate(
-        scans,
-        0.6e-6,
-        6e-6,
-        sample_rate_hz=FS,
-        trigger_s=fw.time_of_flight_s,
-        mode="first",
-        threshold=1.5e-3,
-    )
-    depth = depth_from_tof(first.time_of_flight_s, velocity_m_s=plate.material.velocity_m_s)
+    fw, depth = first_echo_depth(scans, plate.material.velocity_m_s)
 
     # Half-width of the footprint along the line (part x), from the patch's axes.
     along = np.abs(defect.patch.T_part_patch[0, :2]) @ defect.patch.half_extents_m
