@@ -324,13 +324,12 @@ class ContactSolver:
             compression_m: Spring compression [m].
             collisions: Robot geoms touching the environment (names), passed through.
         """
-        names = collisions
         total = self.normal_force_n
         points, forces = self.points, self.fn.copy()
         if total <= 0.0:
             nan = np.full(3, np.nan)
             return ContactState(
-                False, 0.0, 0.0, 0.0, nan, nan, points, forces, compression_m, np.nan, names
+                False, 0.0, 0.0, 0.0, nan, nan, points, forces, compression_m, np.nan, collisions
             )
         M = self._M
         cop = M[6, :3] / total
@@ -348,5 +347,5 @@ class ContactSolver:
             forces,
             compression_m,
             tcp_offset,
-            names,
+            collisions,
         )
