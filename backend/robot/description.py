@@ -56,7 +56,8 @@ class RobotDescription:
         d: DH link offsets (6,) [m].
         a: DH link lengths (6,) [m].
         alpha: DH link twists (6,) [rad].
-        q_min: Lower joint limits (6,) [rad].
+        q_min: Lower joint limits (6,) [rad]; every configuration anything plans, commands
+            or captures stays within ``[q_min, q_max]``.
         q_max: Upper joint limits (6,) [rad].
         v_max: Joint speed limits (6,) [rad/s].
         a_max: Joint acceleration limits used for time parameterisation (6,) [rad/s²].
@@ -161,8 +162,10 @@ UR10E = RobotDescription(
     d=np.array([0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655]),
     a=np.array([0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0]),
     alpha=np.array([np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0]),
-    q_min=np.full(6, -2 * np.pi),
-    q_max=np.full(6, 2 * np.pi),
+    # ur_description config/ur10e/joint_limits.yaml: the shoulder-lift link blocks the
+    # elbow beyond ±π; the other joints turn ±2π.
+    q_min=np.array([-2.0, -2.0, -1.0, -2.0, -2.0, -2.0]) * np.pi,
+    q_max=np.array([2.0, 2.0, 1.0, 2.0, 2.0, 2.0]) * np.pi,
     v_max=np.array([120, 120, 180, 180, 180, 180]) * _DEG,
     a_max=np.array([150, 150, 150, 300, 300, 300]) * _DEG,
     tau_max=np.array([330.0, 330.0, 150.0, 56.0, 56.0, 56.0]),
@@ -179,7 +182,8 @@ UR10E = RobotDescription(
     ),
     radii=np.array([0.075, 0.06, 0.05, 0.046, 0.046, 0.045]),
 )
-"""Universal Robots UR10e (published DH, limits, masses and centres of mass)."""
+"""Universal Robots UR10e (published DH, masses and centres of mass; joint ranges as UR's
+ur_description gives them: elbow [-π, π], the other five joints [-2π, 2π])."""
 
 
 class Capsule(NamedTuple):

@@ -5,7 +5,8 @@ Only text is produced here: ``backend`` never imports mujoco.
 Model layout (body frames equal the URDF link frames):
 
 - ``base`` (welded to the world at ``T_world_base``) → ``shoulder_link`` … ``wrist_3_link``
-  with hinge joints named as in :data:`JOINT_NAMES`, limits ±2π, armature and damping.
+  with hinge joints named as in :data:`JOINT_NAMES`, ranges ``[q_min, q_max]`` of the
+  description (UR10e: elbow ±π, the others ±2π), armature and damping.
 - ``tool`` (frame = flange) child of ``wrist_3_link``: rigid tool boxes, sites ``ft``,
   ``tcp``, ``camera``, ``laser_0`` … ``laser_2`` (site z = beam direction).
 - ``probe`` child of ``tool`` on the slide joint ``probe_slide`` along tcp z: range

@@ -84,7 +84,10 @@ def test_mjcf_joint_limits_and_probe() -> None:
     cal = load_tool_calibration("cw_probe")
     m = mujoco.MjModel.from_xml_string(mjcf_string(cal))
     for i, jn in enumerate(UR10E.joint_names):
-        np.testing.assert_allclose(m.joint(jn).range, [-2 * np.pi, 2 * np.pi])
+        # UR's joint_limits.yaml: the elbow turns ±π (its link blocks it beyond), the rest ±2π
+        lim = np.pi if jn == "elbow_joint" else 2 * np.pi
+        np.testing.assert_allclose(m.joint(jn).range, [-lim, lim], rtol=1e-15)
+        np.testing.assert_allclose(m.actuator(i).ctrlrange, [-lim, lim], rtol=1e-15)
         np.testing.assert_allclose(m.actuator(i).forcerange, [-UR10E.tau_max[i], UR10E.tau_max[i]])
     slide = m.joint("probe_slide")
     np.testing.assert_allclose(slide.range, [-cal.probe_travel, 0.0])
@@ -166,7 +169,9 @@ def test_unknown_frame_names_the_known_ones() -> None:
 def test_urdf_loads_in_pinocchio_with_limits() -> None:
     model = pin.buildModelFromXML(urdf_string("cw_probe"))
     assert model.nq == 6
-    np.testing.assert_allclose(model.upperPositionLimit, 2 * np.pi)
+    lim = np.array([2, 2, 1, 2, 2, 2]) * np.pi
+    np.testing.assert_allclose(model.upperPositionLimit, lim, rtol=1e-15)
+    np.testing.assert_allclose(model.lowerPositionLimit, -lim, rtol=1e-15)
     np.testing.assert_allclose(model.velocityLimit, UR10E.v_max)
     assert model.velocityLimit[0] == pytest.approx(np.deg2rad(120))
     assert model.velocityLimit[3] == pytest.approx(np.deg2rad(180))
