@@ -21,7 +21,7 @@ def main() -> None:
         print(f"== {name}")
         sections[name] = mod.run()
     print()
-    print(f"{'metric':<52}{'value':>14}  goal")
+    print(f"{'metric':<56}{'value':>14}  goal")
     cap, phys, ik_ = sections["capture"], sections["physics"], sections["ik"]
     rows = [
         ("capture 1280x720 [s]", cap.get("capture_s"), "<= 0.5"),
@@ -32,12 +32,17 @@ def main() -> None:
             phys.get("mujoco_alone_real_time_factor_cpu"),
             "",
         ),
-        ("batched IK [poses/s]", ik_.get("batched_poses_per_s"), ">= 100000"),
+        ("batched IK [poses/s]", ik_.get("batched_poses_per_s"), ">= 1000000"),
+        (
+            "batched IK / previous implementation, same run [ratio]",
+            ik_.get("ratio_to_reference"),
+            "",
+        ),
         ("batched IK / per-pose loop, same run [ratio]", ik_.get("ratio"), ""),
     ]
     for label, value, goal in rows:
         text = "n/a" if value is None else f"{value:,.3f}" if value < 100 else f"{value:,.0f}"
-        print(f"{label:<52}{text:>14}  {goal}")
+        print(f"{label:<56}{text:>14}  {goal}")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "sim.json").write_text(json.dumps(sections, indent=2, default=float))
 

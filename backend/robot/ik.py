@@ -11,11 +11,14 @@ The closed form follows the structure of the UR chain (joints 2, 3, 4 parallel):
    and ``θ4 = θ234 - θ2 - θ3`` from the direction of ``x4``.
 
 Branch index ``b = 4·i_shoulder + 2·i_wrist + i_elbow`` (``i = 0`` the ``+`` root).
-No Python loop over poses: every step is a numpy expression on (N, 2[, 2[, 2]]) arrays.
+No Python loop over poses: blocks of poses are solved by numpy expressions on
+(2[, 2[, 2]], m) arrays that stay in cache, with 16 arctangents and 4 arccosines per pose
+(the sign structure of the branches gives the rest) and no sin/cos.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 from enum import IntEnum
 from typing import NamedTuple
@@ -35,8 +38,19 @@ N_BRANCHES = 8
 _TWO_PI = 2.0 * np.pi
 # Rounding slack for "just reachable" poses; the FK error it allows is < 1e-10 m.
 _REACH_SLACK = 1e-10
-# Below this |sin θ5| the wrist is exactly singular and θ6 is set to 0.
+# Below this |sin θ5| the wrist is exactly singular and θ6 is chosen for the elbow.
 _WRIST_EXACT = 1e-12
+# θ6 = atan2(-zy, zx) carries a rounding error ~ε/|sin θ5| that moves the wrist-1 centre by
+# d5 times that; the elbow's reach test allows for it (capped: FK error < 1e-9 m).
+_EPS = float(np.finfo(np.float64).eps)
+_ELBOW_SLACK_MAX = 2e-9
+_INV_TWO_PI = 1.0 / _TWO_PI
+# A wrap this close outside a joint range counts as inside (and is clamped onto it) [rad].
+_RANGE_TOL = 1e-12
+# Poses per block: the block's temporaries stay in the core's cache.
+_CHUNK = 2048
+# Below this many values per array the per-call overhead of numpy dominates.
+_SMALL_BLOCK = 256
 
 
 class IKStatus(IntEnum):
@@ -50,6 +64,36 @@ class IKStatus(IntEnum):
     """Solutions exist, but at least one valid branch is within ``singular_tol`` of a
     wrist (sin θ5 = 0), elbow (sin θ3 = 0, arm stretched or folded) or shoulder
     (wrist point on the cylinder of radius d4 about joint 1) singularity."""
+
+
+class _Params(NamedTuple):
+    d1: float
+    d4: float
+    d5: float
+    d6: float
+    a2: float
+    a3: float
+    narrow: bool
+    """Some joint range is narrower than (-π, π]: branches are checked against it."""
+
+
+@functools.lru_cache(maxsize=16)
+def _params(robot: RobotDescription) -> _Params:
+    """The floats IK needs from a (frozen, identity-hashed) description, computed once."""
+    d, a = robot.d, robot.a
+    return _Params(
+        d1=float(d[0]),
+        d4=float(d[3]),
+        d5=float(d[4]),
+        d6=float(d[5]),
+        a2=float(a[1]),
+        a3=float(a[2]),
+        narrow=bool(np.any(robot.q_min > -np.pi) or np.any(robot.q_max < np.pi)),
+    )
+
+
+_OK = np.int8(IKStatus.OK)
+_SINGULAR = np.int8(IKStatus.SINGULAR)
 
 
 class IKResult(NamedTuple):
@@ -69,9 +113,24 @@ class IKResult(NamedTuple):
 
 
 def wrap_to_pi(q: ArrayLike) -> F64:
-    """Angles wrapped into (-π, π] [rad]."""
+    """Angles wrapped into (-π, π] [rad] (see :func:`_wrap_inplace`)."""
     q = np.asarray(q, dtype=np.float64)
-    return np.pi - np.mod(np.pi - q, _TWO_PI)
+    out: F64 = np.minimum(q + _TWO_PI * np.floor((np.pi - q) * _INV_TWO_PI), np.pi)
+    return out
+
+
+def _wrap_inplace(x: F64) -> None:
+    """Wrap angles into (-π, π] in place: ``x += 2π·⌊(π - x) / 2π⌋``.
+
+    Where ``(π - x) / 2π`` rounds up onto an integer (x a few ulp above -π) the sum lands a
+    few ulp above π; the same angle to that rounding is π.
+    """
+    k = np.subtract(np.pi, x)
+    np.multiply(k, _INV_TWO_PI, out=k)
+    np.floor(k, out=k)
+    np.multiply(k, _TWO_PI, out=k)
+    np.add(x, k, out=x)
+    np.minimum(x, np.pi, out=x)
 
 
 def _as_pose_batch(T: ArrayLike) -> F64:
@@ -99,117 +158,283 @@ def ik_flange(
 
     Returns:
         :class:`IKResult` with 8 branches per pose. Each valid solution reproduces the pose
-        by :func:`backend.robot.kinematics.fk` to ~1e-12.
+        by :func:`backend.robot.kinematics.fk` to ~1e-12 and lies within the joint ranges
+        ``[robot.q_min, robot.q_max]``.
     """
     T = _as_pose_batch(T_base_flange)
-    d1, d4, d5, d6 = (float(robot.d[i]) for i in (0, 3, 4, 5))
-    a2, a3 = float(robot.a[1]), float(robot.a[2])
-    x6, y6, z6, p = T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3]
     n = T.shape[0]
-
-    # 1. shoulder (N, 2)
-    p05 = p - d6 * z6
-    disc = p05[:, 0] ** 2 + p05[:, 1] ** 2 - d4**2
-    reach_shoulder = disc >= -_REACH_SLACK
-    root = np.sqrt(np.maximum(disc, 0.0))
-    psi = np.arctan2(p05[:, 1], p05[:, 0])
-    sign2 = np.array([1.0, -1.0])
-    th1 = psi[:, None] + np.arctan2(d4, sign2[None, :] * root[:, None])
-    s1, c1 = np.sin(th1), np.cos(th1)
-
-    # 2. wrist (N, 2, 2): z1 = (s1, -c1, 0) seen from the flange is (c6 s5, -s6 s5, c5)
-    def comp(v: F64) -> F64:  # v · z1 for each shoulder branch
-        return v[:, 0, None] * s1 - v[:, 1, None] * c1
-
-    zx, zy, c5 = comp(x6), comp(y6), np.clip(comp(z6), -1.0, 1.0)
-    s5_abs = np.hypot(zx, zy)
-    s5 = sign2[None, None, :] * s5_abs[:, :, None]
-    th5 = np.arctan2(s5, c5[:, :, None])
-    c5b = np.broadcast_to(c5[:, :, None], s5.shape)
-    th6 = np.arctan2(-sign2[None, None, :] * zy[:, :, None], sign2[None, None, :] * zx[:, :, None])
-    exact = s5_abs < _WRIST_EXACT
-    if np.any(exact):
-        th6 = np.where(
-            exact[:, :, None],
-            _th6_at_wrist_singularity(p05, x6, y6, s1, c1, robot)[:, :, None],
-            th6,
-        )
-    s6, c6 = np.sin(th6), np.cos(th6)
-
-    # 3. planar 2R on frame 4's origin, then θ4 from x4 (all (N, 2, 2, ...))
-    def e(v: F64) -> F64:  # (N, 3) -> (N, 1, 1, 3)
-        return v[:, None, None, :]
-
-    S6, C6, S5, C5 = s6[..., None], c6[..., None], s5[..., None], c5b[..., None]
-    p04 = e(p05) + d5 * (S6 * e(x6) + C6 * e(y6))
-    x4 = C5 * C6 * e(x6) - C5 * S6 * e(y6) - S5 * e(z6)
-    C1, S1 = c1[:, :, None], s1[:, :, None]
-    px = p04[..., 0] * C1 + p04[..., 1] * S1
-    py = p04[..., 2] - d1
-    c3 = (px**2 + py**2 - a2**2 - a3**2) / (2.0 * a2 * a3)
-    reach_elbow = np.abs(c3) <= 1.0 + _REACH_SLACK
-    # |sin θ3| < tol ⇔ | |cos θ3| - 1 | ≲ tol²/2; measured on the unclipped value so a branch
-    # that only just fails to exist still marks the pose as at the elbow singularity.
-    near_elbow = np.abs(np.abs(c3) - 1.0) < max(0.5 * singular_tol**2, 1e-8)
-    c3 = np.clip(c3, -1.0, 1.0)
-    s3_abs = np.sqrt((1.0 - c3) * (1.0 + c3))
-    s3 = sign2 * s3_abs[..., None]  # (N, 2, 2, 2)
-    c3b = c3[..., None]
-    th3 = np.arctan2(s3, c3b)
-    th2 = np.arctan2(py, px)[..., None] - np.arctan2(a3 * s3, a2 + a3 * c3b)
-    th234 = np.arctan2(x4[..., 2], x4[..., 0] * C1 + x4[..., 1] * S1)
-    th4 = th234[..., None] - th2 - th3
-
-    shape = (n, 2, 2, 2)
-    q8: F64 = np.empty((*shape, 6))
-    q8[..., 0] = th1[:, :, None, None]
-    q8[..., 1] = th2
-    q8[..., 2] = th3
-    q8[..., 3] = th4
-    q8[..., 4] = th5[..., None]
-    q8[..., 5] = th6[..., None]
-    q: F64 = wrap_to_pi(q8).reshape(n, N_BRANCHES, 6)
-
-    valid = np.broadcast_to(
-        reach_shoulder[:, None, None, None] & reach_elbow[..., None], shape
-    ).reshape(n, N_BRANCHES)
-    if np.any(robot.q_min > -np.pi) or np.any(robot.q_max < np.pi):
-        valid &= np.all((q >= robot.q_min) & (q <= robot.q_max), axis=-1)
-    q[~valid] = np.nan
-
+    q: F64 = np.empty((n, 2, 2, 2, 6))
+    valid = np.empty((n, 2, 2, 2), dtype=np.bool_)
+    singular = np.empty((n, 2, 2, 2), dtype=np.bool_)
+    near = np.empty((n, 2, 2), dtype=np.bool_)
+    for s in range(0, n, _CHUNK):
+        e = min(n, s + _CHUNK)
+        _solve_block(T[s:e], robot, singular_tol, q[s:e], valid[s:e], singular[s:e], near[s:e])
+    qf = q.reshape(n, N_BRANCHES, 6)
+    vf = valid.reshape(n, N_BRANCHES)
+    sf = singular.reshape(n, N_BRANCHES)
+    if _params(robot).narrow:
+        vf &= np.all((qf >= robot.q_min) & (qf <= robot.q_max), axis=-1)
+        sf &= vf
+        np.copyto(qf, np.nan, where=~vf[..., None])
     # Near a singularity the branch structure itself is ill-conditioned (a branch may
     # vanish through rounding), so the pose status also counts branches that do not exist.
-    near = reach_shoulder[:, None, None, None] & (
-        (root[:, None, None, None] < singular_tol)
-        | (s5_abs[:, :, None, None] < singular_tol)
-        | (reach_elbow & (s3_abs < singular_tol))[..., None]
-        | near_elbow[..., None]
-    )
-    near = np.broadcast_to(near, shape).reshape(n, N_BRANCHES)
-    singular = near & valid
-    status = np.full(n, IKStatus.OK, dtype=np.int8)
-    status[near.any(axis=1)] = IKStatus.SINGULAR
-    status[~valid.any(axis=1)] = IKStatus.UNREACHABLE
-    return IKResult(q=q, valid=valid, status=status, singular=singular)
+    status = np.where(near.reshape(n, 4).any(axis=1), _SINGULAR, _OK)
+    status[~vf.any(axis=1)] = IKStatus.UNREACHABLE
+    return IKResult(q=qf, valid=vf, status=status, singular=sf)
 
 
-def _th6_at_wrist_singularity(
-    p05: F64, x6: F64, y6: F64, s1: F64, c1: F64, robot: RobotDescription
-) -> F64:
-    """θ6 (N, 2) for an exact wrist singularity, where only θ4 + θ6 is determined.
+def _solve_block(
+    T: F64,
+    robot: RobotDescription,
+    singular_tol: float,
+    q: F64,
+    valid: NDArray[np.bool_],
+    singular: NDArray[np.bool_],
+    near: NDArray[np.bool_],
+) -> None:
+    """Solve m poses (m, 4, 4) into ``q`` (m, 2, 2, 2, 6) and the flags (m, 2, 2[, 2]).
+
+    Intermediate arrays are laid out branch-major, ``(shoulder[, wrist[, elbow]], m)``, so
+    every operation runs on contiguous memory. The branches differ only in signs: the
+    second wrist branch has ``θ5 → -θ5``, ``θ6 → θ6 + π`` and so ``x4 → -x4``
+    (``θ234 → θ234 + π``); the second elbow branch has ``sin θ3 → -sin θ3``. Sines and
+    cosines come from the geometry (never sin/cos of an angle just computed), and each
+    angle is one ``atan2``/``arccos`` in [-π, π], except θ4 (a difference, wrapped); -π
+    becomes π at the end.
+    """
+    d1, d4, d5, d6, a2, a3, _ = _params(robot)
+    m = T.shape[0]
+    M = np.ascontiguousarray(T[:, :3].reshape(m, 12).T)  # M[4 r + c] = T[:, r, c]
+    x6x, x6y, x6z = M[0], M[4], M[8]
+    y6x, y6y, y6z = M[1], M[5], M[9]
+    z6x, z6y, z6z = M[2], M[6], M[10]
+
+    # 1. shoulder (2, m): R sin(θ1 - ψ) = d4 on the wrist point p05 = p - d6·z6; sine and
+    # cosine of θ1 = ψ + atan2(d4, ±√(R² - d4²)) by the angle-sum formulas.
+    x = M[3] - d6 * z6x
+    y = M[7] - d6 * z6y
+    pz = M[11] - d6 * z6z - d1  # p05's height above the shoulder
+    r2 = x * x + y * y
+    disc = r2 - d4 * d4
+    reach_shoulder = disc >= -_REACH_SLACK
+    root2 = np.maximum(disc, 0.0)
+    root = np.sqrt(root2)
+    inv = np.sqrt(r2 * (root2 + d4 * d4))
+    np.maximum(inv, 1e-300, out=inv)
+    np.divide(1.0, inv, out=inv)
+    xr, yr = x * root, y * root
+    xd, yd = x * d4, y * d4
+    c1 = np.empty((2, m))
+    s1 = np.empty((2, m))
+    np.subtract(xr, yd, out=c1[0])
+    np.add(xr, yd, out=c1[1])
+    np.negative(c1[1], out=c1[1])
+    np.add(yr, xd, out=s1[0])
+    np.subtract(xd, yr, out=s1[1])
+    c1 *= inv
+    s1 *= inv
+    th1 = _atan2(s1, c1, np.empty((2, m)))
+
+    # 2. wrist (2, m): z1 = (s1, -c1, 0) seen from the flange is (c6 s5, -s6 s5, c5).
+    zx = x6x * s1
+    zx -= x6y * c1
+    zy = y6x * s1
+    zy -= y6y * c1
+    c5 = z6x * s1
+    c5 -= z6y * c1
+    _clip_unit(c5)
+    s5 = np.sqrt(zx * zx + zy * zy)  # |sin θ5|, the first wrist branch's sin θ5
+    th5 = np.empty((2, 2, m))
+    _atan2(s5, c5, th5[:, 0])
+    np.negative(th5[:, 0], out=th5[:, 1])
+    th6 = np.empty((2, 2, m))
+    s6 = np.negative(zy)
+    _atan2(s6, zx, th6[:, 0])
+    _shift_by_pi(th6[:, 0], th6[:, 1])
+    inv5 = np.maximum(s5, 1e-300)
+    np.divide(1.0, inv5, out=inv5)
+    c6 = zx * inv5
+    s6 *= inv5
+    exact = s5 < _WRIST_EXACT
+    any_exact = bool(exact.any())
+    if any_exact:
+        th6e = _th6_at_wrist_singularity(M, s1, c1, robot)[exact]
+        th6[:, 0][exact] = wrap_to_pi(th6e)
+        th6[:, 1][exact] = th6[:, 0][exact]  # both wrist branches share θ6 there
+        c6[exact], s6[exact] = np.cos(th6e), np.sin(th6e)
+
+    # Arm-plane components (radial along (c1, s1, 0); vertical) of p05, x6, y6, z6.
+    ap = x * c1
+    ap += y * s1
+    ax = x6x * c1
+    ax += x6y * s1
+    ay = y6x * c1
+    ay += y6y * s1
+    az = z6x * c1
+    az += z6y * s1
+    # Wrist-1 centre p04 = p05 + d5 (s6 x6 + c6 y6) in the arm plane (2, 2, m).
+    wr = s6 * ax
+    wr += c6 * ay
+    wr *= d5
+    wz = s6 * x6z
+    wz += c6 * y6z
+    wz *= d5
+    px = np.empty((2, 2, m))
+    py = np.empty((2, 2, m))
+    np.add(ap, wr, out=px[:, 0])
+    np.subtract(ap, wr, out=px[:, 1])
+    np.add(pz, wz, out=py[:, 0])
+    np.subtract(pz, wz, out=py[:, 1])
+    # θ234 from x4 = c5 c6 x6 - c5 s6 y6 - s5 z6.
+    gx = c6 * ax
+    gx -= s6 * ay
+    gz = c6 * x6z
+    gz -= s6 * y6z
+    X = c5 * gx
+    X -= s5 * az
+    Z = c5 * gz
+    Z -= s5 * z6z
+    th234 = np.empty((2, 2, m))
+    _atan2(Z, X, th234[:, 0])
+    _shift_by_pi(th234[:, 0], th234[:, 1])
+    if any_exact:  # the second wrist branch keeps θ6, so only s5 changes sign
+        px[:, 1][exact] = px[:, 0][exact]
+        py[:, 1][exact] = py[:, 0][exact]
+        z6zb = np.broadcast_to(z6z, exact.shape)
+        Xe = c5[exact] * gx[exact] + s5[exact] * az[exact]
+        Ze = c5[exact] * gz[exact] + s5[exact] * z6zb[exact]
+        th234[:, 1][exact] = _atan2(Ze, Xe, np.empty_like(Xe))
+
+    # 3. planar 2R (2, 2, m): cos θ3 from |p04 - p01|, θ2 as one composed atan2, θ4 last.
+    c3 = px * px
+    c3 += py * py
+    c3 -= a2 * a2 + a3 * a3
+    c3 *= 1.0 / (2.0 * a2 * a3)
+    # The wrist-1 centre carries θ6's rounding (~ε/|sin θ5|) times d5; allow for it.
+    slack = inv5 * (8.0 * _EPS * d5 * (abs(a2) + abs(a3)) / abs(a2 * a3))
+    np.minimum(slack, _ELBOW_SLACK_MAX, out=slack)
+    slack += 1.0 + _REACH_SLACK
+    ac3 = np.abs(c3)
+    reach_elbow = ac3 <= slack[:, None]
+    # |sin θ3| < tol ⇔ | |cos θ3| - 1 | ≲ tol²/2; measured on the unclipped value so a branch
+    # that only just fails to exist still marks the pose as at the elbow singularity.
+    ac3 -= 1.0
+    near_elbow = np.abs(ac3, out=ac3) < max(0.5 * singular_tol**2, 1e-8)
+    _clip_unit(c3)
+    s3 = 1.0 - c3
+    s3 *= 1.0 + c3
+    np.sqrt(s3, out=s3)
+    ok = reach_elbow & reach_shoulder  # (2, 2, m), the same for both elbow branches
+    close = s3 < singular_tol
+    close &= reach_elbow
+    close |= near_elbow
+    close |= (s5 < singular_tol)[:, None]
+    close |= root < singular_tol
+    close &= reach_shoulder
+    nan_add = None if ok.all() else np.where(ok, 0.0, np.nan)
+    if nan_add is not None:
+        c3 += nan_add  # θ2, θ3 and θ4 of missing branches become NaN from here
+    th3 = np.empty((2, 2, 2, m))
+    np.arccos(c3, out=th3[:, :, 0])
+    np.negative(th3[:, :, 0], out=th3[:, :, 1])
+    # θ2 = atan2(py, px) - atan2(a3 s3, a2 + a3 c3), composed into one atan2.
+    A = a3 * c3
+    A += a2
+    B = a3 * s3
+    pa, pb = py * A, px * B
+    xa, yb = px * A, py * B
+    sy = np.empty((2, 2, 2, m))
+    cx = np.empty((2, 2, 2, m))
+    np.subtract(pa, pb, out=sy[:, :, 0])
+    np.add(pa, pb, out=sy[:, :, 1])
+    np.add(xa, yb, out=cx[:, :, 0])
+    np.subtract(xa, yb, out=cx[:, :, 1])
+    th2 = _atan2(sy, cx, sy)
+    th4 = np.subtract(th234[:, :, None], th2, out=cx)
+    th4 -= th3
+    _wrap_inplace(th4)
+
+    # Pose-major outputs (θ1, θ5 and θ6 repeated over the branches that share them).
+    buf = np.empty((2, 2, 2, m))
+    nan4 = None if nan_add is None else nan_add[:, :, None]
+    for j, th in enumerate((th1[:, None, None], th2, th3, th4, th5[:, :, None], th6[:, :, None])):
+        if th.shape != buf.shape:
+            if nan4 is None:
+                np.copyto(buf, th)
+            else:
+                np.add(th, nan4, out=buf)
+            th = buf
+        q[..., j] = th.transpose(3, 0, 1, 2)
+    np.copyto(q, np.pi, where=q == -np.pi)  # every angle in (-π, π]
+    _per_elbow_branch(ok, valid)
+    near.reshape(m, 4)[...] = close.reshape(4, m).T
+    _per_elbow_branch(ok & close, singular)
+
+
+def _per_elbow_branch(flags: NDArray[np.bool_], out: NDArray[np.bool_]) -> None:
+    """Copy flags (2, 2, m) to both elbow branches of ``out`` (m, 2, 2, 2).
+
+    The two elbow branches are adjacent bytes of ``out``: one uint16 holding ``flag·0x0101``
+    writes both.
+    """
+    m = flags.shape[-1]
+    np.multiply(flags.reshape(4, m).T, np.uint16(0x0101), out=out.reshape(m, 8).view(np.uint16))
+
+
+def _clip_unit(a: F64) -> None:
+    """Clip into [-1, 1] in place (two ufunc calls; ``np.clip`` costs more on small arrays)."""
+    np.minimum(a, 1.0, out=a)
+    np.maximum(a, -1.0, out=a)
+
+
+def _atan2(y: F64, x: F64, out: F64) -> F64:
+    """``atan2(y, x)`` in [-π, π] into ``out`` (may be ``y``).
+
+    numpy's arctan2 has no vectorised loop; on large blocks ``arctan(y / x)`` plus the
+    quadrant term (``signbit`` also catches x = -0.0) is 1.8x faster and agrees to 1 ulp
+    (y = x = 0 gives NaN there: no caller reaches that for a branch that exists). Small
+    blocks, where the calls' overhead dominates, use arctan2.
+    """
+    if out.size < _SMALL_BLOCK:
+        return np.arctan2(y, x, out=out)
+    corr = np.copysign(np.pi, y)
+    corr *= np.signbit(x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        np.divide(y, x, out=out)
+    np.arctan(out, out=out)
+    out += corr
+    return out
+
+
+def _shift_by_pi(a: F64, out: F64) -> None:
+    """``out = a ± π`` in [-π, π] for ``a`` in [-π, π] (the angle of the opposite vector)."""
+    np.copysign(np.pi, a, out=out)
+    np.subtract(a, out, out=out)
+
+
+def _th6_at_wrist_singularity(M: F64, s1: F64, c1: F64, robot: RobotDescription) -> F64:
+    """θ6 (2, m) for an exact wrist singularity, where only θ4 + θ6 is determined.
 
     The wrist-1 centre then lies on a circle of radius d5 about ``p05`` in the arm plane;
     pick the θ6 that puts it at the distance from the shoulder where the elbow is at 90°
     (``|P|² = a2² + a3²``), so the arm subproblem is as well-conditioned as possible.
-    """
-    d1, d5 = float(robot.d[0]), float(robot.d[4])
-    a2, a3 = float(robot.a[1]), float(robot.a[2])
 
-    def plane(v: F64, z0: float = 0.0) -> tuple[F64, F64]:
-        return v[:, 0, None] * c1 + v[:, 1, None] * s1, v[:, 2, None] - z0 + 0 * c1
+    Args:
+        M: The poses' top three rows (12, m), ``M[4 r + c] = T[:, r, c]``.
+        s1: sin θ1 (2, m) of both shoulder branches.
+        c1: cos θ1 (2, m).
+        robot: Arm description.
+    """
+    d1, d5, d6 = float(robot.d[0]), float(robot.d[4]), float(robot.d[5])
+    a2, a3 = float(robot.a[1]), float(robot.a[2])
+    p05 = (M[3] - d6 * M[2], M[7] - d6 * M[6], M[11] - d6 * M[10])
+
+    def plane(v: tuple[F64, F64, F64], z0: float = 0.0) -> tuple[F64, F64]:
+        return v[0] * c1 + v[1] * s1, v[2] - z0 + 0 * c1
 
     P = plane(p05, d1)
-    u, v = plane(x6), plane(y6)
+    u, v = plane((M[0], M[4], M[8])), plane((M[1], M[5], M[9]))
     Pu = P[0] * u[0] + P[1] * u[1]
     Pv = P[0] * v[0] + P[1] * v[1]
     A = P[0] ** 2 + P[1] ** 2 + d5**2
@@ -244,6 +469,10 @@ def expand_wraps(
 ) -> F64 | tuple[F64, NDArray[np.intp]]:
     """Every ±2π-equivalent of each configuration that lies within the joint limits.
 
+    A wrap counts as within a limit up to 1e-12 rad of rounding and is then clamped onto it,
+    so every returned angle lies in ``[q_min, q_max]`` exactly (the elbow of a UR10e in
+    [-π, π]).
+
     Args:
         q: Configurations (M, 6) [rad]; rows containing NaN are dropped.
         robot: Supplies the joint limits.
@@ -262,10 +491,12 @@ def expand_wraps(
         cand[2][:, j] += _TWO_PI
         allq = np.concatenate(cand)
         alls = np.concatenate([src, src, src])
-        ok = (allq[:, j] >= robot.q_min[j] - 1e-12) & (allq[:, j] <= robot.q_max[j] + 1e-12)
+        ok = (allq[:, j] >= robot.q_min[j] - _RANGE_TOL) & (
+            allq[:, j] <= robot.q_max[j] + _RANGE_TOL
+        )
         rows, src = allq[ok], alls[ok]
     order = np.argsort(src, kind="stable")
-    rows, src = rows[order], src[order]
+    rows, src = np.clip(rows[order], robot.q_min, robot.q_max), src[order]
     return (rows, src) if return_index else rows
 
 
@@ -279,7 +510,9 @@ def nearest_solution(
     """The branch and ±2π wrap of each joint closest to a reference configuration.
 
     The (weighted) squared joint distance is separable per joint, so the best wrap of every
-    joint is chosen independently, then the best branch.
+    joint is chosen independently, then the best branch. Only wraps within the joint ranges
+    are candidates (up to 1e-12 rad of rounding, then clamped onto the range), so the
+    result lies in ``[q_min, q_max]`` exactly.
 
     Args:
         solutions: Candidate configurations (..., M, 6) [rad], NaN rows ignored — e.g.
@@ -298,7 +531,9 @@ def nearest_solution(
     w = np.ones(6) if weights is None else np.asarray(weights, dtype=np.float64)
     offsets = np.array([0.0, -_TWO_PI, _TWO_PI])
     cand = sol[..., None] + offsets  # (..., M, 6, 3)
-    inside = (cand >= robot.q_min[:, None] - 1e-12) & (cand <= robot.q_max[:, None] + 1e-12)
+    inside = (cand >= robot.q_min[:, None] - _RANGE_TOL) & (
+        cand <= robot.q_max[:, None] + _RANGE_TOL
+    )
     dist = np.where(inside, (cand - ref[..., None]) ** 2, np.inf)
     k = np.argmin(dist, axis=-1)
     best = np.take_along_axis(cand, k[..., None], axis=-1)[..., 0]  # (..., M, 6)
@@ -307,7 +542,7 @@ def nearest_solution(
     m = np.argmin(cost, axis=-1)
     out = np.take_along_axis(best, m[..., None, None], axis=-2)[..., 0, :]
     none = ~np.isfinite(np.min(cost, axis=-1))
-    out = np.where(none[..., None], np.nan, out)
+    out = np.where(none[..., None], np.nan, np.clip(out, robot.q_min, robot.q_max))
     return out
 
 

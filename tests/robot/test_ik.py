@@ -1,4 +1,5 @@
-"""Analytic IK against FK, against the ur_analytic_ik package, and at the edges."""
+"""Analytic IK against FK, against the ur_analytic_ik package, the previous implementation,
+the joint ranges, and at the edges."""
 
 from __future__ import annotations
 
@@ -22,6 +23,18 @@ from backend.robot import (
 )
 
 angles = st.lists(st.floats(-np.pi, np.pi, allow_nan=False), min_size=6, max_size=6)
+# configurations anywhere in the UR10e's ranges (elbow ±π, the other joints ±2π)
+in_range = st.tuples(
+    *(
+        st.floats(float(lo), float(hi), allow_nan=False)
+        for lo, hi in zip(UR10E.q_min, UR10E.q_max, strict=True)
+    )
+)
+
+
+def _inside(q: np.ndarray) -> bool:
+    """Every configuration (..., 6) lies within the UR10e's joint ranges (no tolerance)."""
+    return bool(np.all((q >= UR10E.q_min) & (q <= UR10E.q_max)))
 
 
 def _fk_error(T: np.ndarray, res) -> float:  # type: ignore[no-untyped-def]
@@ -159,15 +172,67 @@ def test_ik_tcp_solves_tool_poses() -> None:
     np.testing.assert_allclose(fk(qs) @ cal.T_flange_tcp, Ts, atol=1e-9)
 
 
+def test_ur10e_joint_ranges_are_urs() -> None:
+    # ur_description config/ur10e/joint_limits.yaml
+    np.testing.assert_array_equal(
+        UR10E.q_max, [2 * np.pi, 2 * np.pi, np.pi, 2 * np.pi, 2 * np.pi, 2 * np.pi]
+    )
+    np.testing.assert_array_equal(UR10E.q_min, -UR10E.q_max)
+
+
 def test_expand_wraps_enumerates_all_equivalents_within_limits() -> None:
     q = np.array([[0.5, -0.5, 0.0, np.pi, -np.pi + 0.1, 2.0], [np.nan] * 6])
     out, src = expand_wraps(q, return_index=True)
-    assert out.shape == (2**5 * 3, 6)  # joint 3 at 0 has three wraps, others two
+    assert out.shape == (2**5, 6)  # the elbow (±π) has one wrap, joint 4 at π two, others two
     assert np.all(src == 0)
     np.testing.assert_allclose(out[0], q[0])
     assert np.all(np.abs(out) <= 2 * np.pi + 1e-12)
+    assert np.all(out[:, 2] == 0.0)
     assert len(np.unique(np.round(out, 9), axis=0)) == len(out)
     np.testing.assert_allclose(fk(out), np.repeat(fk(q[0]), len(out), axis=0), atol=1e-12)
+
+
+def test_expand_wraps_never_wraps_the_elbow_out_of_range() -> None:
+    q = np.array([[0.0, 0.0, 3.0, 0.0, 0.0, 0.0], [0.0, 0.0, -3.0, 0.0, 0.0, 0.0]])
+    out, src = expand_wraps(q, return_index=True)
+    # the wraps 3 - 2π = -3.28 and -3 + 2π = 3.28 lie outside the elbow's ±π
+    np.testing.assert_array_equal(out[:, 2], np.where(src == 0, 3.0, -3.0))
+    assert len(out) == 2 * 3**5  # the five joints at 0 have three wraps each
+    assert np.all(np.abs(out[:, 2]) <= np.pi) and _inside(out)
+    # an elbow outside ±π (from elsewhere) comes back inside, wrapped by 2π
+    out = expand_wraps(np.array([[0.0, 0.0, 4.0, 0.0, 0.0, 0.0]]))
+    np.testing.assert_allclose(out[:, 2], 4.0 - 2 * np.pi)
+    assert _inside(out)
+
+
+@settings(max_examples=300, deadline=None)
+@given(in_range, in_range)
+def test_no_returned_nearest_or_expanded_configuration_leaves_the_ranges(
+    q: tuple[float, ...], ref: tuple[float, ...]
+) -> None:
+    q0 = np.array(q)
+    T = fk(q0)[0]
+    res = ik_flange(T)
+    assert res.valid.any() and _inside(res.q[res.valid])
+    assert _fk_error(T, res) < 1e-9
+    best = nearest_solution(res.q, np.array(ref))
+    assert np.all(np.isfinite(best)) and _inside(best)
+    np.testing.assert_allclose(fk(best)[0], T, atol=1e-9)
+    wraps = expand_wraps(res.q[0])
+    assert len(wraps) >= res.valid.sum() and _inside(wraps)
+    np.testing.assert_allclose(fk(wraps), np.repeat(T[None], len(wraps), axis=0), atol=1e-9)
+    if res.status[0] == IKStatus.OK:
+        # the configuration the pose came from is one of the wraps (it is in range)
+        assert np.abs(wraps - q0).max(axis=1).min() < 1e-6
+
+
+@settings(max_examples=100, deadline=None)
+@given(in_range)
+def test_nearest_solution_of_a_configuration_is_itself(q: tuple[float, ...]) -> None:
+    q0 = np.array(q)
+    res = ik_flange(fk(q0))
+    if res.status[0] == IKStatus.OK:
+        np.testing.assert_allclose(nearest_solution(res.q, q0)[0], q0, atol=1e-6)
 
 
 def test_nearest_solution_matches_brute_force() -> None:
@@ -182,6 +247,55 @@ def test_nearest_solution_matches_brute_force() -> None:
         np.testing.assert_allclose(best[k], brute, atol=1e-12)
 
 
+def test_nearest_solution_keeps_the_elbow_in_range() -> None:
+    # an elbow near -π seen from a reference near +π: the wrap toward it would leave ±π
+    q = np.array([0.2, -1.0, -3.0, -1.0, 1.0, 0.3])
+    res = ik_flange(fk(q))
+    best = nearest_solution(res.q, np.array([0.2, -1.0, 3.1, -1.0, 1.0, 0.3]))
+    assert _inside(best) and abs(best[0, 2]) <= np.pi
+    np.testing.assert_allclose(fk(best), fk(q), atol=1e-9)
+
+
 def test_nearest_solution_of_unreachable_pose_is_nan() -> None:
     res = ik_flange(make_T(np.eye(3), [3.0, 0, 0]))
     assert np.isnan(nearest_solution(res.q, np.zeros(6))).all()
+
+
+def test_matches_the_previous_implementation() -> None:
+    # bench/ik.py keeps the previous ik_flange as its reference; the present one gives the
+    # same branches, flags and statuses, and the same angles up to rounding
+    from bench.ik import compare, reference_ik_flange
+
+    T_any = _random_poses(20_000, 21)
+    a = compare(ik_flange(T_any), reference_ik_flange(T_any))
+    assert a["flags_equal"]
+    assert a["max_abs_diff"] < 1e-12  # measured 5e-13
+    T = fk(np.random.default_rng(22).uniform(UR10E.q_min, UR10E.q_max, (20_000, 6)))
+    a = compare(ik_flange(T), reference_ik_flange(T))
+    assert a["flags_equal"]
+    # near the elbow/wrist singularities rounding is amplified by 1/|sin θ|, in both
+    assert a["max_diff_times_sin3_sin5"] < 2e-14  # measured 3e-15
+    assert a["max_abs_diff_conditioned"] < 2e-11
+
+
+def test_large_batch_with_singular_poses_equals_single_pose_calls() -> None:
+    # blocks above the small-array size take the fast arctangent; exact wrist singularities,
+    # angles of exactly ±π and unreachable poses inside a large batch
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-3, 3, (3000, 6))
+    q[::7, 4] = 0.0  # wrist exactly singular
+    q[1::7, 4] = np.pi
+    q[2::7, 2] = np.pi  # elbow folded
+    q[3::7, 0] = np.pi
+    q[4::7, 5] = -np.pi
+    T = np.concatenate([fk(q), _random_poses(1000, 6)])
+    batch = ik_flange(T)
+    assert np.all(batch.q[batch.valid] > -np.pi) and np.all(batch.q[batch.valid] <= np.pi)
+    assert _fk_error(T, batch) < 1e-9
+    for k in range(0, len(T), 13):
+        single = ik_flange(T[k])
+        np.testing.assert_array_equal(single.valid[0], batch.valid[k])
+        np.testing.assert_array_equal(single.singular[0], batch.singular[k])
+        assert single.status[0] == batch.status[k]
+        d = np.abs(wrap_to_pi(single.q[0] - batch.q[k]))[single.valid[0]]
+        assert d.size == 0 or d.max() < 1e-9
