@@ -4,6 +4,12 @@ The arm behaves as a position-controlled industrial arm: every control period th
 commanded motion is turned into joint velocities, limited (speed, acceleration, range) and
 integrated; MuJoCo steps the sprung probe and its contact in between. Time is the count of
 periods (no wall clock), so a run is a pure function of its commands.
+
+Joint ranges are the description's (UR10e: elbow ±π, the other joints ±2π). Like the real
+controller, the arm refuses a position target or a start configuration outside them
+(:class:`PhysicsError` naming the joint); a velocity or twist command that runs a joint
+into its range stops that joint there (the joint-limit protective stop) and sets
+``limit_flags.position``.
 """
 
 from __future__ import annotations
@@ -26,6 +32,9 @@ from .world import PhysicsCell
 
 F64 = NDArray[np.float64]
 Mode = Literal["hold", "position", "velocity", "tcp_velocity", "stop"]
+RANGE_TOL_RAD = 1e-9
+"""How far outside its range [rad] a commanded joint position may lie (rounding) before it is
+refused; such a target is clamped onto the range."""
 
 
 @dataclass(frozen=True)
@@ -148,8 +157,12 @@ class SimRobot:
         return self._state
 
     def command_joint_positions(self, q: NDArray[np.float64]) -> None:
-        """Servo towards joint positions (6,) [rad] as fast as the limits allow."""
-        self._mode, self._target = "position", self._vec(q, "q")
+        """Servo towards joint positions (6,) [rad] as fast as the limits allow.
+
+        Raises:
+            PhysicsError: If a joint of ``q`` lies outside its range (beyond 1e-9 rad).
+        """
+        self._mode, self._target = "position", self._in_range(self._vec(q, "q"), "target")
 
     def command_joint_velocities(self, qd: NDArray[np.float64]) -> None:
         """Joint speeds (6,) [rad/s]."""
@@ -193,8 +206,12 @@ class SimRobot:
 
     # --- extras -----------------------------------------------------------------------
     def reset(self, q: ArrayLike) -> None:
-        """Put the arm at rest at ``q`` (6,) [rad], time zero, holding position."""
-        self._q = self._vec(q, "q")
+        """Put the arm at rest at ``q`` (6,) [rad], time zero, holding position.
+
+        Raises:
+            PhysicsError: If a joint of ``q`` lies outside its range (beyond 1e-9 rad).
+        """
+        self._q = self._in_range(self._vec(q, "q"), "configuration")
         self._qd = np.zeros(6)
         self._qd_list = [0.0] * 6
         self._mode = "hold"
@@ -235,6 +252,19 @@ class SimRobot:
         if a.shape != (6,) or not math.isfinite(a.sum()):
             raise PhysicsError(f"{name} must be 6 finite numbers, got shape {a.shape}")
         return a
+
+    def _in_range(self, q: F64, what: str) -> F64:
+        """``q`` clamped onto the joint ranges; an error naming the joint if it is outside."""
+        lo, hi = self.robot.q_min, self.robot.q_max
+        bad = np.flatnonzero((q < lo - RANGE_TOL_RAD) | (q > hi + RANGE_TOL_RAD))
+        if bad.size:
+            j = int(bad[0])
+            raise PhysicsError(
+                f"{what} puts {self.robot.joint_names[j]} at {q[j]:.6g} rad, outside its range "
+                f"[{lo[j]:.6g}, {hi[j]:.6g}] rad (the {self.robot.name}'s joint limits)",
+                field=self.robot.joint_names[j],
+            )
+        return np.clip(q, lo, hi)
 
     def _desired_velocity(self) -> list[float]:
         if self._mode == "velocity":

@@ -39,7 +39,9 @@ def test_tcp_velocity_moves_at_commanded_speed(cell) -> None:
 
 
 def test_joint_speed_and_acceleration_limits_are_enforced_and_flagged(cell) -> None:
-    robot = SimRobot(cell, q0=Q_REF)
+    q0 = Q_REF.copy()
+    q0[2] = -np.pi / 2  # room to speed up and brake before the elbow's +π
+    robot = SimRobot(cell, q0=q0)
     robot.command_joint_velocities(np.full(6, 10.0))
     state = robot.sync()
     assert robot.limit_flags.acceleration
@@ -78,6 +80,52 @@ def test_joint_range_limit_stops_the_joint(cell) -> None:
         state = robot.sync()
     assert robot.limit_flags.position
     assert state.q[5] == pytest.approx(2 * np.pi)
+
+
+def test_elbow_velocity_command_stops_at_its_range(cell) -> None:
+    # the elbow's range is ±π (the upper arm blocks it beyond), the other joints ±2π
+    q0 = Q_REF.copy()
+    q0[2] = np.pi - 0.002
+    robot = SimRobot(cell, q0=q0)
+    robot.command_joint_velocities(np.array([0, 0, 1.0, 0, 0, 0]))
+    flagged = False
+    for _ in range(40):
+        state = robot.sync()
+        flagged |= robot.limit_flags.position
+        assert state.q[2] <= np.pi
+    assert flagged and state.q[2] == np.pi and state.qd[2] == 0.0
+    # a twist that drives the elbow further keeps it there too
+    robot.command_tcp_velocity(np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))
+    for _ in range(50):
+        state = robot.sync()
+        assert UR10E.q_min[2] <= state.q[2] <= UR10E.q_max[2]
+
+
+@pytest.mark.parametrize(
+    ("joint", "value"),
+    [(2, np.pi + 1e-6), (2, -3.61), (0, 2 * np.pi + 0.01), (5, -7.0)],
+)
+def test_position_target_outside_the_range_is_refused(cell, joint: int, value: float) -> None:
+    robot = SimRobot(cell, q0=Q_REF)
+    target = Q_REF.copy()
+    target[joint] = value
+    name = UR10E.joint_names[joint]
+    with pytest.raises(PhysicsError, match=rf"{name} at {value:.6g} rad, outside its range") as e:
+        robot.command_joint_positions(target)
+    assert e.value.field == name
+    assert robot.state().q.tolist() == Q_REF.tolist()  # the arm still holds where it was
+    with pytest.raises(PhysicsError, match=rf"configuration puts {name} at"):
+        robot.reset(target)
+    with pytest.raises(PhysicsError, match=rf"{name} at"):
+        SimRobot(cell, q0=target)
+
+
+def test_position_target_at_the_range_edge_is_accepted(cell) -> None:
+    robot = SimRobot(cell, q0=Q_REF)
+    target = np.array([0.0, -np.pi / 2, np.pi + 5e-10, -np.pi / 2, -np.pi / 2, 0.0])
+    robot.command_joint_positions(target)  # rounding beyond the edge is clamped onto it
+    robot.reset(np.array([2 * np.pi, -2 * np.pi, -np.pi, 0.0, 0.0, 2 * np.pi]))
+    assert robot.state().q[2] == -np.pi
 
 
 def test_bad_command_is_rejected(cell) -> None:
