@@ -1,33 +1,50 @@
 """Configuration-space pre-planning (thesis ch. 4.2.1, Alg. 3; SPEC §5.4).
 
 For each waypoint pose p every analytic IK branch θ_p^i is found and kept when it is
-collision-free: Ω_p. Waypoints with an empty Ω_p are rejected (``unreachable`` when no
-branch exists, ``collision`` when all collide) and removed. From every start
-configuration k ∈ Ω_0 (the 8 branches and all their ±2π wraps) the chain steps greedily
-to the nearest configuration of Ω_{p+1} (NextBestConfig, the wrap of every joint chosen
-independently); a step longer than the threshold L breaks the chain there.
-GenCount(k) counts the waypoints reached and Cost(k) sums the joint-space steps. The
-start is chosen by the operator's strategy; waypoints after the chosen chain's break
-are rejected with reason ``joint_jump``.
+collision-free: Ω_p. A waypoint whose Ω_p is empty at the planned tool yaw is tried at the
+yaws turned by π, π/2 and −π/2 about the normal (a square probe face images the same
+strip); a waypoint free at none of them is rejected (``unreachable`` when no branch exists,
+``collision`` when all collide) and removed.
+
+From every start configuration k ∈ Ω_0 (the free branches, in their canonical wrap and in
+the wrap nearest the current configuration) the chain steps greedily to the nearest
+configuration of Ω_{p+1} (NextBestConfig, the wrap of every joint chosen independently
+within the joint ranges); a step held to the threshold L (one made in contact) that is
+longer breaks the chain. GenCount(k) counts the waypoints reached and Cost(k) sums the
+joint-space steps; the operator's strategy picks the first start.
+
+A break does not end the plan: the chosen chain is checked (every in-contact step's
+joint line with the contact patch moving with the tcp; every lift between segments as a
+lift–move–descend transfer), and where it breaks — a step above L, a colliding step or
+transfer — Alg. 3 is applied again to the rest from the free configurations of the next
+waypoint (the longest chain, ties: the least joint motion), joined to the previous chain
+by a reconfiguration transfer. Only waypoints with no free configuration, or that no
+transfer reaches, are rejected.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from backend.core.transforms import invert_T
-from backend.robot import UR10E, RobotDescription, ik_flange, nearest_solution
+from backend.robot import UR10E, RobotDescription, ik_flange
 
 from .collision import CollisionChecker
 from .errors import NoPlanError, PlanInputError
+from .motion import SPEED_SCALE, step_displacement
+from .transfers import Transfer, TransferKind, plan_transfer
 
 F64 = NDArray[np.float64]
 Strategy = Literal["closest", "longest", "shortest"]
 STRATEGIES: tuple[str, ...] = ("closest", "longest", "shortest")
+YAW_ALTERNATIVES: tuple[float, ...] = (np.pi, 0.5 * np.pi, -0.5 * np.pi)
+"""Tool yaws [rad] about the normal tried for a waypoint blocked at its planned yaw."""
 
 
 @dataclass(frozen=True)
@@ -36,8 +53,9 @@ class Rejection:
 
     Attributes:
         index: Waypoint index in the raster path.
-        reason: ``unreachable``, ``collision`` or ``joint_jump``.
-        detail: Human-readable cause (colliding bodies, the jump size).
+        reason: ``unreachable`` (no IK), ``collision`` (every configuration collides) or
+            ``no_transfer`` (free, but no checked transfer reaches it).
+        detail: Human-readable cause (colliding bodies, what was tried).
     """
 
     index: int
@@ -52,11 +70,30 @@ class StartCandidate:
     Attributes:
         q: (6,) start configuration [rad].
         branch: IK branch index (0–7).
-        gen_count: Waypoints its chain reaches (the start included).
+        gen_count: Waypoints its greedy chain reaches (the start included).
         cost: Summed joint-space step length of the chain [rad].
     """
 
     q: F64
+    branch: int
+    gen_count: int
+    cost: float
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A run of consecutive kept waypoints planned by one Alg. 3 chain.
+
+    Attributes:
+        first: Position of its first waypoint in the kept waypoints.
+        count: Number of waypoints.
+        branch: IK branch of its first configuration.
+        gen_count: GenCount of its start before the chain was checked.
+        cost: Summed joint-space step length over its waypoints [rad].
+    """
+
+    first: int
+    count: int
     branch: int
     gen_count: int
     cost: float
@@ -69,20 +106,37 @@ class CSpacePlan:
     Attributes:
         waypoint_index: (K,) raster waypoints in the plan, in order.
         joint_path: (K, 6) configuration at each of them [rad].
-        candidates: Every start and its chain's GenCount and Cost.
-        chosen: Index of the chosen start in ``candidates``.
+        tool_poses: (K, 4, 4) T_base_tcp at each of them (the raster pose, or the pose
+            turned about the normal where the planned yaw was blocked).
+        candidates: Every start of the first chain and its GenCount and Cost.
+        chosen: Index of the chosen first start in ``candidates``.
         strategy: The start strategy used.
         rejected: Waypoints left out, with the reason.
-        n_free: (M,) collision-free IK branches per raster waypoint (|Ω_p|).
+        n_free: (M,) collision-free IK branches per raster waypoint at the planned yaw.
+        chains: The chains, in order; together they hold every kept waypoint.
+        transfers: Lift–move–descend transfers, in order (``before`` indexes the kept
+            waypoints).
+        stats: Counts and times of the stages.
     """
 
     waypoint_index: NDArray[np.int64]
     joint_path: F64
+    tool_poses: F64
     candidates: tuple[StartCandidate, ...]
     chosen: int
     strategy: str
     rejected: tuple[Rejection, ...]
     n_free: NDArray[np.int64]
+    chains: tuple[Chain, ...] = ()
+    transfers: tuple[Transfer, ...] = ()
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+def _rz(a: float) -> F64:
+    T = np.eye(4)
+    c, s = np.cos(a), np.sin(a)
+    T[0, 0], T[0, 1], T[1, 0], T[1, 1] = c, -s, s, c
+    return T
 
 
 def collision_free_sets(
@@ -102,14 +156,16 @@ def collision_free_sets(
     q, valid = ik.q, ik.valid
     M = T.shape[0]
     tool = checker.check_tool(T_flange, patch_centers=T[:, :3, 3])
-    mi, bi = np.nonzero(valid)
-    arm = checker.check(q[mi, bi], tool_env=False)
     arm_free = np.zeros((M, 8), dtype=bool)
-    arm_free[mi, bi] = ~arm.collides
+    arm_body = np.full((M, 8), -1, dtype=np.int64)
+    todo = valid & ~tool.collides[:, None]
+    mi, bi = np.nonzero(todo)
+    if mi.size:
+        arm = checker.check(q[mi, bi], tool_env=False)
+        arm_free[mi, bi] = ~arm.collides
+        arm_body[mi, bi] = arm.body
     free = valid & arm_free & ~tool.collides[:, None]
     names = checker.body_names
-    arm_body = np.full((M, 8), -1, dtype=np.int64)
-    arm_body[mi, bi] = arm.body
     rejected = []
     for i in np.nonzero(~free.any(axis=1))[0]:
         if not valid[i].any():
@@ -126,15 +182,16 @@ def collision_free_sets(
 
 
 def _nearest(cands: F64, ref: F64, robot: RobotDescription) -> F64:
-    """NextBestConfig: for each reference (K, 6) the nearest of the candidates (8, 6).
+    """NextBestConfig: for each reference (K, 6) the nearest of the candidates (K|1, B, 6).
 
     Each joint takes the ±2π wrap of the candidate closest to the reference (the
-    squared distance is separable), inside the joint limits; a slight pull toward zero
-    breaks the tie of a π turn (wrist_3 at a snake turn) so the wrist does not wind up
-    against its limit turn after turn. NaN candidates never win.
+    squared distance is separable), inside the joint ranges; a slight pull toward zero
+    breaks the tie of a π turn so a wrist does not wind up against its range turn after
+    turn. NaN candidates never win; a row with no candidate is NaN.
     """
     two_pi = 2.0 * np.pi
-    w = cands[None] - ref[:, None]  # (K, 8, 6)
+    c = cands if cands.ndim == 3 else cands[None]
+    w = c - ref[:, None]  # (K, B, 6)
     w -= two_pi * np.round(w * (1.0 / two_pi))
     lo = robot.q_min - 1e-12 - ref[:, None]
     hi = robot.q_max + 1e-12 - ref[:, None]
@@ -148,7 +205,7 @@ def _nearest(cands: F64, ref: F64, robot: RobotDescription) -> F64:
         better = score < best
         best[better] = score[better]
         out[better] = q[better]
-    total = best.sum(axis=2)  # inf where a joint has no wrap in limits or NaN
+    total = best.sum(axis=2)  # inf where a joint has no wrap in range or NaN
     total[~np.isfinite(total)] = np.inf
     k = np.argmin(total, axis=1)
     rows = np.arange(ref.shape[0])
@@ -157,26 +214,79 @@ def _nearest(cands: F64, ref: F64, robot: RobotDescription) -> F64:
     return np.asarray(res)
 
 
+@dataclass(frozen=True)
+class StepTable:
+    """NextBestConfig of every branch at every waypoint, precomputed for all waypoints.
+
+    From branch i at waypoint p (its configuration in any ±2π wrap), the nearest free
+    configuration of waypoint p + 1 is branch ``next[p, i]``, reached by the joint step
+    ``delta[p, i]`` (each joint's difference wrapped into (−π, π]: the wrap of every joint
+    chosen independently, as the squared distance is separable) of length ``length[p, i]``.
+    The wrap an actual chain is in only matters for the joint ranges, which
+    :func:`greedy_chains` checks on the accumulated configurations.
+
+    Attributes:
+        next: (M − 1, 8) int64.
+        delta: (M − 1, 8, 6) [rad].
+        length: (M − 1, 8) Euclidean step [rad]; inf where branch i is not free at p or
+            no branch is free at p + 1.
+    """
+
+    next: NDArray[np.int64]
+    delta: F64
+    length: F64
+
+    @classmethod
+    def build(cls, q_sets: F64, free: NDArray[np.bool_]) -> StepTable:
+        """From the IK branches (M, 8, 6) (NaN where absent) and their freedom (M, 8)."""
+        two_pi = 2.0 * np.pi
+        w = q_sets[1:, None, :, :] - q_sets[:-1, :, None, :]  # (M-1, i, j, 6)
+        w -= two_pi * np.round(w * (1.0 / two_pi))
+        d2 = np.einsum("pijk,pijk->pij", w, w)
+        ok = free[:-1, :, None] & free[1:, None, :] & np.isfinite(d2)
+        d2 = np.where(ok, d2, np.inf)
+        nxt = np.argmin(d2, axis=2)
+        best = np.take_along_axis(d2, nxt[..., None], axis=2)[..., 0]
+        delta = np.take_along_axis(w, nxt[..., None, None], axis=2)[:, :, 0]
+        return cls(nxt.astype(np.int64), delta, np.sqrt(best))
+
+
+def branch_of(q: F64, q_set: F64) -> NDArray[np.int64]:
+    """(K,) the branch (of the 8 in ``q_set`` (8, 6)) each configuration (K, 6) is a ±2π
+    wrap of; −1 where none is."""
+    two_pi = 2.0 * np.pi
+    w = q[:, None, :] - q_set[None]
+    w -= two_pi * np.round(w * (1.0 / two_pi))
+    err = np.max(np.abs(w), axis=2)
+    err = np.where(np.isfinite(err), err, np.inf)
+    b = np.argmin(err, axis=1)
+    return np.where(err[np.arange(q.shape[0]), b] < 1e-7, b, -1).astype(np.int64)
+
+
 def greedy_chains(
     q_sets: F64,
     free: NDArray[np.bool_],
     starts: F64,
     jump_threshold: float,
     *,
-    new_segment: NDArray[np.bool_] | None = None,
+    held: NDArray[np.bool_] | None = None,
     robot: RobotDescription = UR10E,
+    table: StepTable | None = None,
+    block: int = 256,
 ) -> tuple[NDArray[np.int64], F64, F64]:
     """Alg. 3 chains from many starts at once.
 
     Args:
         q_sets: (M, 8, 6) IK branches per waypoint (NaN where absent).
-        free: (M, 8) collision-free branches (every waypoint has at least one).
-        starts: (K, 6) start configurations at waypoint 0.
+        free: (M, 8) collision-free branches.
+        starts: (K, 6) start configurations at waypoint 0 (wraps of free branches).
         jump_threshold: L, the largest joint-space step (Euclidean) [rad].
-        new_segment: (M,) True where waypoint p starts a new raster segment; the step
-            into it is a transition between lines (the probe's x axis reverses on a
-            snake turn, so the wrist turns by π) and is not held to L.
-        robot: Supplies the joint limits for the wraps.
+        held: (M,) True where the step into waypoint p is made in contact and is held to
+            L; False for steps into a segment reached by a lift (the arm may turn in
+            the air). Default: every step held.
+        robot: Supplies the joint ranges the accumulated configurations must keep.
+        table: :class:`StepTable` of ``q_sets``/``free`` (built when not given).
+        block: Waypoints followed per vectorised pass (chains that all broke end it).
 
     Returns:
         GenCount (K,), Cost (K,) [rad], and the chains (K, M, 6) (NaN after each
@@ -184,27 +294,41 @@ def greedy_chains(
     """
     M = q_sets.shape[0]
     K = starts.shape[0]
-    sets = np.where(free[..., None], q_sets, np.nan)
-    cur = starts.copy()
-    alive = np.ones(K, dtype=bool)
+    tab = table if table is not None else StepTable.build(q_sets, free)
+    hold = np.ones(M, dtype=bool) if held is None else np.asarray(held, dtype=bool)
     gen = np.ones(K, dtype=np.int64)
     cost = np.zeros(K)
     paths = np.full((K, M, 6), np.nan)
-    paths[:, 0] = cur
-    for p in range(1, M):
-        idx = np.nonzero(alive)[0]
-        if idx.size == 0:
-            break
-        nxt = _nearest(sets[p], cur[idx], robot)
-        step = np.linalg.norm(nxt - cur[idx], axis=1)
-        limit = np.inf if new_segment is not None and new_segment[p] else jump_threshold
-        ok = np.isfinite(step) & (step <= limit)
-        alive[idx[~ok]] = False
-        good = idx[ok]
-        cur[good] = nxt[ok]
-        gen[good] += 1
-        cost[good] += step[ok]
-        paths[good, p] = nxt[ok]
+    paths[:, 0] = starts
+    b = branch_of(starts, q_sets[0])
+    if np.any(b < 0) or not np.all(free[0, np.maximum(b, 0)]):
+        raise PlanInputError("every start must be a wrap of a free branch of waypoint 0")
+    alive = np.arange(K)
+    cur_b, cur_q = b.copy(), starts.copy()
+    p0 = 0
+    lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
+    while alive.size and p0 < M - 1:
+        p1 = min(p0 + block, M - 1)
+        n = p1 - p0
+        B = np.empty((alive.size, n + 1), dtype=np.int64)
+        B[:, 0] = cur_b[alive]
+        for j in range(n):
+            B[:, j + 1] = tab.next[p0 + j, B[:, j]]
+        rows = np.arange(p0, p1)[None, :]
+        length = tab.length[rows, B[:, :-1]]  # (A, n)
+        X = cur_q[alive, None, :] + np.cumsum(tab.delta[rows, B[:, :-1]], axis=1)
+        out = np.any((lo > X) | (hi < X), axis=2)
+        bad = ~np.isfinite(length) | out | ((length > jump_threshold) & hold[None, p0 + 1 : p1 + 1])
+        first_bad = np.where(bad.any(axis=1), np.argmax(bad, axis=1), n)
+        for a, k in enumerate(alive):
+            m = int(first_bad[a])
+            paths[k, p0 + 1 : p0 + 1 + m] = X[a, :m]
+            gen[k] += m
+            cost[k] += float(length[a, :m].sum())
+            if m == n:
+                cur_b[k], cur_q[k] = B[a, n], X[a, n - 1]
+        alive = alive[first_bad == n]
+        p0 = p1
     return gen, cost, paths
 
 
@@ -215,6 +339,13 @@ def choose_start(candidates: list[StartCandidate], strategy: str, q_current: F64
     ``longest``: the largest GenCount (ties: nearest to the current configuration).
     ``shortest``: the least Cost among the starts with the largest GenCount.
     """
+    return int(start_order(candidates, strategy, q_current)[0])
+
+
+def start_order(
+    candidates: list[StartCandidate], strategy: str, q_current: F64 | None
+) -> NDArray[np.int64]:
+    """Every candidate's index in the strategy's order of preference."""
     if strategy not in STRATEGIES:
         raise PlanInputError(
             f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}", field="strategy"
@@ -224,11 +355,55 @@ def choose_start(candidates: list[StartCandidate], strategy: str, q_current: F64
     ref = np.zeros(6) if q_current is None else np.asarray(q_current, dtype=np.float64)
     dist = np.array([np.linalg.norm(c.q - ref) for c in candidates])
     if strategy == "closest":
-        return int(np.lexsort((-gen, dist))[0])
-    full = gen == gen.max()
+        return np.lexsort((-gen, dist))
     if strategy == "longest":
-        return int(np.lexsort((cost, np.where(full, dist, np.inf)))[0])
-    return int(np.lexsort((dist, np.where(full, cost, np.inf)))[0])
+        return np.lexsort((cost, dist, -gen))
+    return np.lexsort((dist, cost, -gen))
+
+
+def _starts(
+    qs: F64, fs: NDArray[np.bool_], ref: F64 | None, robot: RobotDescription, *, canonical: bool
+) -> tuple[F64, NDArray[np.int64]]:
+    """Start configurations at one waypoint: each free branch in the wrap nearest ``ref``
+    (and in its canonical wrap), deduplicated; with their branch indices."""
+    branches = np.nonzero(fs)[0]
+    canon = qs[branches]
+    rows, src = [], []
+    if canonical or ref is None:
+        rows.append(canon)
+        src.append(branches)
+    if ref is not None:
+        near = _nearest(canon[:, None, :], np.repeat(ref[None], branches.size, axis=0), robot)
+        ok = np.all(np.isfinite(near), axis=1)
+        rows.append(near[ok])
+        src.append(branches[ok])
+    starts = np.concatenate(rows)
+    b = np.concatenate(src)
+    _, uniq = np.unique(np.round(starts, 12), axis=0, return_index=True)
+    uniq = np.sort(uniq)
+    return starts[uniq], b[uniq]
+
+
+@dataclass
+class _Steps:
+    """How the executor gets from kept waypoint k − 1 to k (arrays over K, entry 0 unused).
+
+    ``contact``: the step is made in contact (same segment, or a new segment whose start
+    lies within the lift gap); the others are line transfers.
+    """
+
+    contact: NDArray[np.bool_]
+    same_segment: NDArray[np.bool_]
+
+
+def _classify(
+    idx: NDArray[np.int64], seg: NDArray[np.int64], points: F64, lift_gap_m: float
+) -> _Steps:
+    same = np.r_[False, (np.diff(idx) == 1) & (np.diff(seg[idx]) == 0)]
+    gap = np.r_[0.0, np.linalg.norm(np.diff(points[idx], axis=0), axis=1)]
+    contact = same | (gap <= lift_gap_m)
+    contact[0] = False
+    return _Steps(contact=contact, same_segment=same)
 
 
 def preplan(
@@ -239,30 +414,42 @@ def preplan(
     q_current: ArrayLike | None = None,
     jump_threshold: float = 0.5,
     segment: ArrayLike | None = None,
-    transition_resolution_rad: float = 0.03,
     lift_gap_m: float = 0.03,
-    transfer_standoff_m: float = 0.02,
+    standoff_m: float = 0.02,
+    contact_resolution_rad: float = 0.01,
+    free_resolution_rad: float = 0.005,
+    yaw_alternatives: bool = True,
+    rrt_time_s: float = 0.5,
+    rrt_budget_s: float = 5.0,
+    seed: int = 0,
+    accept_start: Callable[[F64, F64], bool] | None = None,
     robot: RobotDescription = UR10E,
+    speed_scale: float = SPEED_SCALE,
 ) -> CSpacePlan:
-    """Collision-free joint path over the waypoints by Alg. 3.
+    """Collision-free joint path over the waypoints: Alg. 3 chains joined by transfers.
 
     Args:
         T_base_tcp: (M, 4, 4) waypoint tool poses in execution order.
         checker: The collision checker of the capture's environment.
         strategy: ``closest``, ``longest`` or ``shortest`` (see :func:`choose_start`).
         q_current: (6,) the robot's configuration now (the capture pose) [rad].
-        jump_threshold: L, the largest joint-space step between waypoints [rad].
-        segment: (M,) raster segment of each waypoint; steps between segments are
-            transitions, not held to L but checked along their joint-space line (the
-            contact patch moving with the tcp) at ``transition_resolution_rad``.
-        transition_resolution_rad: Check resolution of transitions [rad].
-        lift_gap_m: A segment starting farther than this from the previous waypoint is
-            reached by a transfer (the executor's ``ScanConfig.lift_gap_m``): lift
-            ``transfer_standoff_m`` along the tool axis, move in a straight tcp line to
-            the same standoff over the next start, descend. That path is checked instead
-            of the joint line.
-        transfer_standoff_m: The transfer's standoff (``ScanConfig.standoff_m``) [m].
+        jump_threshold: L, the largest joint-space step in contact [rad].
+        segment: (M,) raster segment of each waypoint.
+        lift_gap_m: A new segment starting farther than this from the previous kept
+            waypoint is reached by a transfer; nearer ones are slid to in contact.
+        standoff_m: Transfer lift height [m] (raised where it is blocked).
+        contact_resolution_rad: Check resolution of in-contact steps [rad].
+        free_resolution_rad: Check resolution of transfers [rad].
+        yaw_alternatives: Try :data:`YAW_ALTERNATIVES` for waypoints blocked at their yaw.
+        rrt_time_s: RRT-Connect budget per transfer [s].
+        rrt_budget_s: RRT-Connect budget for the whole plan [s].
+        seed: Seed of RRT-Connect.
+        accept_start: Called with a candidate first configuration (6,) [rad] and the
+            first kept waypoint's tool pose (4, 4); the first candidate in the
+            strategy's order that it accepts starts the plan (``make_plan`` passes "an
+            approach to it exists"). Default: the first.
         robot: Arm description.
+        speed_scale: Fraction of the joint limits the transfers are timed with.
 
     Raises:
         NoPlanError: when no waypoint has a collision-free configuration.
@@ -276,190 +463,276 @@ def preplan(
         raise PlanInputError(
             f"jump_threshold must be > 0 rad, got {jump_threshold}", field="jump_threshold"
         )
-    q_sets, free, rejected = collision_free_sets(T_base_tcp, checker, robot=robot)
+    t0 = time.perf_counter()
+    T_all = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4).copy()
+    M = T_all.shape[0]
+    seg_all = np.zeros(M, np.int64) if segment is None else np.asarray(segment, np.int64)
+    q_sets, free, rejected = collision_free_sets(T_all, checker, robot=robot)
+    n_free = free.sum(axis=1).astype(np.int64)
+    if yaw_alternatives and rejected:
+        rejected = _try_yaws(T_all, q_sets, free, rejected, checker, robot)
+    t_sets = time.perf_counter()
     keep = np.nonzero(free.any(axis=1))[0]
     if keep.size == 0:
         reasons = sorted({r.reason for r in rejected})
         raise NoPlanError(f"no waypoint has a collision-free configuration ({', '.join(reasons)})")
-    qs, fs = q_sets[keep], free[keep]
-    branches = np.nonzero(fs[0])[0]
-    # Starts: each free branch of Ω_0 in its canonical wrap and in the wrap nearest the
-    # current configuration (where the robot would actually arrive).
-    canon = qs[0, branches]
-    if q_current is not None:
-        near = np.array(
-            [_nearest(b[None], np.asarray(q_current, float)[None], robot)[0] for b in canon]
-        )
-        starts = np.concatenate([canon, near[np.all(np.isfinite(near), axis=1)]])
-        src = np.r_[np.arange(branches.size), np.nonzero(np.all(np.isfinite(near), axis=1))[0]]
-    else:
-        starts, src = canon, np.arange(branches.size)
-    starts, uniq = np.unique(np.round(starts, 12), axis=0, return_index=True)
-    src = src[uniq]
-    T_all = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    seg = np.zeros(T_all.shape[0], np.int64) if segment is None else np.asarray(segment)
-    new_seg = np.r_[False, seg[keep][1:] != seg[keep][:-1]]
-    gen, cost, paths = greedy_chains(
-        qs, fs, starts, jump_threshold, new_segment=new_seg, robot=robot
-    )
-    cands = [
-        StartCandidate(starts[k], int(branches[src[k]]), int(gen[k]), float(cost[k]))
-        for k in range(starts.shape[0])
-    ]
-    qc = None if q_current is None else np.asarray(q_current, dtype=np.float64)
-    chosen = choose_start(cands, strategy, qc)
-    n = int(gen[chosen])
-    chain = paths[chosen, :n]
-    broken = _first_bad_transition(
-        checker,
-        chain,
-        T_all[keep[:n]],
-        new_seg[:n],
-        transition_resolution_rad,
-        lift_gap_m=lift_gap_m,
-        standoff_m=transfer_standoff_m,
+    qc = None if q_current is None else np.asarray(q_current, dtype=np.float64).reshape(6)
+    planner = _ChainPlanner(
+        T=T_all[keep],
+        qs=q_sets[keep],
+        fs=free[keep],
+        steps=_classify(keep, seg_all, T_all[:, :3, 3], lift_gap_m),
+        checker=checker,
+        L=float(jump_threshold),
+        standoff_m=standoff_m,
+        contact_res=contact_resolution_rad,
+        free_res=free_resolution_rad,
+        rrt_time_s=rrt_time_s,
+        rrt_budget_s=rrt_budget_s,
+        seed=seed,
         robot=robot,
+        speed_scale=speed_scale,
     )
-    if broken is not None:
-        n = broken
-        chain = chain[:n]
-        first = int(keep[n])
-        rejected.append(
-            Rejection(
-                first, "collision", "the joint-space transition from the previous line collides"
-            )
-        )
-        rejected.extend(
-            Rejection(int(i), "joint_jump", f"after the chain broke at waypoint {first}")
-            for i in keep[n + 1 :]
-        )
-    elif n < keep.size:
-        step = np.linalg.norm(
-            nearest_solution(np.where(fs[n, :, None], qs[n], np.nan), chain[-1], robot=robot)
-            - chain[-1]
-        )
-        first = int(keep[n])
-        rejected.append(
-            Rejection(
-                first, "joint_jump", f"joint-space step {step:.3f} rad > L = {jump_threshold} rad"
-            )
-        )
-        rejected.extend(
-            Rejection(int(i), "joint_jump", f"after the chain broke at waypoint {first}")
-            for i in keep[n + 1 :]
-        )
+    planner.run(strategy, qc, accept_start)
+    dropped = planner.dropped
+    for k in np.nonzero(dropped)[0]:
+        rejected.append(Rejection(int(keep[k]), "no_transfer", planner.drop_detail[int(k)]))
     rejected.sort(key=lambda r: r.index)
+    kept = ~dropped
+    new_pos = np.cumsum(kept) - 1
+    chains = tuple(
+        Chain(int(new_pos[c.first]), c.count, c.branch, c.gen_count, c.cost) for c in planner.chains
+    )
+    transfers = tuple(
+        Transfer(int(new_pos[t.before]), t.kind, t.standoff_m, t.path, t.times, t.used_rrt)
+        for t in planner.transfers
+    )
+    stats = dict(planner.stats)
+    stats["sets_ms"] = 1e3 * (t_sets - t0)
+    stats["chains_ms"] = 1e3 * (time.perf_counter() - t_sets)
     return CSpacePlan(
-        waypoint_index=keep[:n].astype(np.int64),
-        joint_path=chain,
-        candidates=tuple(cands),
-        chosen=chosen,
+        waypoint_index=keep[kept].astype(np.int64),
+        joint_path=planner.path[kept],
+        tool_poses=T_all[keep][kept],
+        candidates=tuple(planner.candidates),
+        chosen=planner.chosen,
         strategy=strategy,
         rejected=tuple(rejected),
-        n_free=free.sum(axis=1).astype(np.int64),
+        n_free=n_free,
+        chains=chains,
+        transfers=transfers,
+        stats=stats,
     )
 
 
-def _transfer_states(
+def _try_yaws(
+    T_all: F64,
+    q_sets: F64,
+    free: NDArray[np.bool_],
+    rejected: list[Rejection],
     checker: CollisionChecker,
-    Ta: F64,
-    Tb: F64,
-    qa: F64,
-    qb: F64,
-    standoff_m: float,
-    step_m: float,
     robot: RobotDescription,
-) -> tuple[F64, F64, bool]:
-    """Configurations (K, 6) of a lift–move–descend transfer from pose Ta to Tb (4, 4),
-    the patch centre per configuration (NaN far from contact) and whether IK exists."""
-    ua, ub = Ta[:3, 2], Tb[:3, 2]
-    pa, pb = Ta[:3, 3], Tb[:3, 3]
-    up_a, up_b = pa - standoff_m * ua, pb - standoff_m * ub
-    k_lift = max(int(np.ceil(standoff_m / step_m)), 1) + 1
-    k_move = max(int(np.ceil(np.linalg.norm(up_b - up_a) / step_m)), 1) + 1
-    t1 = np.linspace(0.0, 1.0, k_lift)[:, None]
-    t2 = np.linspace(0.0, 1.0, k_move)[:, None]
-    pos = np.concatenate(
-        [pa + t1 * (up_a - pa), up_a + t2 * (up_b - up_a), up_b + t1 * (pb - up_b)]
-    )
-    # orientation: a's during the lift, b's during the descent, the nearer one in between
-    rot = np.concatenate(
-        [
-            np.broadcast_to(Ta[:3, :3], (k_lift, 3, 3)),
-            np.where((t2 < 0.5)[:, :, None], Ta[:3, :3], Tb[:3, :3]),
-            np.broadcast_to(Tb[:3, :3], (k_lift, 3, 3)),
-        ]
-    )
-    T = np.broadcast_to(np.eye(4), (pos.shape[0], 4, 4)).copy()
-    T[:, :3, :3], T[:, :3, 3] = rot, pos
-    ik = ik_flange(T @ invert_T(checker.tool.T_flange_tcp), robot=robot)
-    ref = np.concatenate([np.repeat(qa[None], k_lift + k_move // 2, 0)])
-    ref = np.concatenate([ref, np.repeat(qb[None], pos.shape[0] - ref.shape[0], 0)])
-    q = nearest_solution(ik.q, ref, robot=robot)
-    ok = bool(np.all(np.isfinite(q)))
-    q[0], q[-1] = qa, qb
-    patch = np.full((pos.shape[0], 3), np.nan)
-    patch[:k_lift] = pa
-    patch[-k_lift:] = pb
-    return q, patch, ok
+) -> list[Rejection]:
+    """Turn blocked waypoints about their normal (in place); the still-blocked rejections."""
+    todo = {r.index: r for r in rejected}
+    for yaw in YAW_ALTERNATIVES:
+        if not todo:
+            break
+        idx = np.array(sorted(todo), dtype=np.int64)
+        T = T_all[idx] @ _rz(yaw)
+        q, f, _ = collision_free_sets(T, checker, robot=robot)
+        ok = f.any(axis=1)
+        for j in np.nonzero(ok)[0]:
+            i = int(idx[j])
+            T_all[i], q_sets[i], free[i] = T[j], q[j], f[j]
+            del todo[i]
+    return [todo[i] for i in sorted(todo)]
 
 
-def _first_bad_transition(
-    checker: CollisionChecker,
-    chain: F64,
-    poses: F64,
-    new_segment: NDArray[np.bool_],
-    resolution_rad: float,
-    *,
-    lift_gap_m: float = 0.03,
-    standoff_m: float = 0.02,
-    step_m: float = 0.005,
-    robot: RobotDescription = UR10E,
-) -> int | None:
-    """Index of the first chain step into a new segment whose transition collides.
+class _ChainPlanner:
+    """The chains-and-transfers search over the kept waypoints (see the module docstring)."""
 
-    Short steps (≤ ``lift_gap_m`` between the tcp positions) are checked along their
-    joint-space line with the contact patch moving with the tcp; longer ones along the
-    executor's lift–move–descend transfer (patch only on the lift and descent). All
-    transitions are checked in one batch.
-    """
-    steps = np.nonzero(new_segment)[0]
-    if steps.size == 0:
-        return None
-    points = poses[:, :3, 3]
-    states, patch, owner = [], [], []
-    bad_ik: list[int] = []
-    for p in steps:
-        a, b = chain[p - 1], chain[p]
-        if np.linalg.norm(points[p] - points[p - 1]) > lift_gap_m:
-            q, pc, ok = _transfer_states(
-                checker, poses[p - 1], poses[p], a, b, standoff_m, step_m, robot
-            )
-            if not ok:
-                bad_ik.append(int(p))
+    def __init__(
+        self,
+        *,
+        T: F64,
+        qs: F64,
+        fs: NDArray[np.bool_],
+        steps: _Steps,
+        checker: CollisionChecker,
+        L: float,
+        standoff_m: float,
+        contact_res: float,
+        free_res: float,
+        rrt_time_s: float,
+        rrt_budget_s: float,
+        seed: int,
+        robot: RobotDescription,
+        speed_scale: float,
+    ) -> None:
+        self.T, self.qs, self.fs, self.steps = T, qs, fs, steps
+        self.checker, self.L, self.robot = checker, L, robot
+        self.standoff_m, self.contact_res, self.free_res = standoff_m, contact_res, free_res
+        self.rrt_time_s, self.rrt_left_s, self.seed = rrt_time_s, rrt_budget_s, seed
+        self.speed_scale = speed_scale
+        K = T.shape[0]
+        self.table = StepTable.build(qs, fs)
+        self.path = np.full((K, 6), np.nan)
+        self.dropped = np.zeros(K, dtype=bool)
+        self.drop_detail: dict[int, str] = {}
+        self.chains: list[Chain] = []
+        self.transfers: list[Transfer] = []
+        self.candidates: list[StartCandidate] = []
+        self.chosen = 0
+        self.stats: dict[str, float] = {
+            "rrt_calls": 0,
+            "transfer_checks": 0,
+            "contact_steps": 0,
+            "contact_states_checked": 0,
+        }
+
+    # -- transfers ------------------------------------------------------------------
+    def _transfer(self, a: int, qa: F64, b: int, qb: F64, kind: TransferKind) -> Transfer | None:
+        t = time.perf_counter()
+        tr = plan_transfer(
+            self.checker,
+            self.T[a],
+            qa,
+            self.T[b],
+            qb,
+            before=b,
+            kind=kind,
+            standoff_m=self.standoff_m,
+            resolution_rad=self.free_res,
+            rrt_time_s=min(self.rrt_time_s, max(self.rrt_left_s, 0.0)),
+            seed=self.seed + b,
+            robot=self.robot,
+            speed_scale=self.speed_scale,
+        )
+        dt = time.perf_counter() - t
+        self.stats["transfer_checks"] += 1
+        if tr is not None and tr.used_rrt:
+            self.stats["rrt_calls"] += 1
+        if dt > 0.05:  # only RRT-Connect takes this long
+            self.rrt_left_s -= dt
+        return tr
+
+    # -- checking a chain ------------------------------------------------------------
+    def _contact_steps_free(self, first: int, chain: F64) -> NDArray[np.bool_]:
+        """(n,) for each step into chain position j ≥ 1 made in contact: its joint line is
+        free (the patch moving with the tcp); True for the other steps.
+
+        A step is cut into ⌈D / margin⌉ equal parts, D the bound on how far any robot
+        point moves along it (:func:`~backend.planning.motion.step_displacement`), and the
+        states between the parts are checked: both ends of every part are then clear by
+        the margin and no point of a part is farther than half the margin from an end.
+        """
+        n = chain.shape[0]
+        ok = np.ones(n, dtype=bool)
+        if n < 2:
+            return ok
+        pos = first + np.arange(1, n)
+        contact = self.steps.contact[pos]
+        D = step_displacement(self.checker, chain)
+        parts = np.maximum(np.ceil(D / self.checker.margin_m).astype(np.int64), 1)
+        need = np.nonzero(contact & (parts > 1))[0]
+        self.stats["contact_steps"] += int(contact.sum())
+        self.stats["contact_states_checked"] += int((parts[need] - 1).sum())
+        if need.size == 0:
+            return ok
+        P = self.T[:, :3, 3]
+        k = parts[need]
+        owner = np.repeat(need, k - 1)
+        frac = (np.arange(owner.size) - np.repeat(np.cumsum(k - 1) - (k - 1), k - 1) + 1) / (
+            np.repeat(k, k - 1)
+        )
+        qa, qb = chain[owner], chain[owner + 1]
+        states = qa + frac[:, None] * (qb - qa)
+        pa, pb = P[first + owner], P[first + owner + 1]
+        patch = pa + frac[:, None] * (pb - pa)
+        hit = ~self.checker.free(states, patch_centers=patch)
+        ok[np.unique(owner[hit]) + 1] = False
+        return ok
+
+    def _verify(self, first: int, chain: F64) -> tuple[int, list[Transfer]]:
+        """How many waypoints of a greedy chain hold, and the line transfers inside them."""
+        n = chain.shape[0]
+        slide_ok = self._contact_steps_free(first, chain)
+        out: list[Transfer] = []
+        for j in range(1, n):
+            k = first + j
+            if self.steps.contact[k] and slide_ok[j]:
                 continue
-            # joint steps between samples finer than the resolution
-            fine = [q[:1]]
-            fine_pc = [pc[:1]]
-            for i in range(1, q.shape[0]):
-                k = max(int(np.ceil(np.max(np.abs(q[i] - q[i - 1])) / resolution_rad)), 1)
-                t = np.linspace(0.0, 1.0, k + 1)[1:, None]
-                fine.append(q[i - 1] + t * (q[i] - q[i - 1]))
-                fine_pc.append(np.repeat(pc[i][None], k, 0))
-            states.append(np.concatenate(fine))
-            patch.append(np.concatenate(fine_pc))
-        else:
-            k = max(int(np.ceil(np.max(np.abs(b - a)) / resolution_rad)), 1) + 1
-            t = np.linspace(0.0, 1.0, k)[:, None]
-            states.append(a + t * (b - a))
-            patch.append(points[p - 1] + t * (points[p] - points[p - 1]))
-        owner.append(np.full(states[-1].shape[0], p))
-    bad = list(bad_ik)
-    if states:
-        S, Pc, own = np.concatenate(states), np.concatenate(patch), np.concatenate(owner)
-        # far from contact (NaN patch) the patch is moved out of reach
-        Pc = np.where(np.isnan(Pc), 1e6, Pc)
-        hit = ~checker.free(S, patch_centers=Pc)
-        if hit.any():
-            bad.append(int(own[hit].min()))
-    return min(bad) if bad else None
+            # a lift between segments, or a blocked in-contact step: transfer in the air
+            tr = self._transfer(k - 1, chain[j - 1], k, chain[j], "line")
+            if tr is None:
+                return j, out
+            out.append(tr)
+        return n, out
+
+    # -- the search ------------------------------------------------------------------
+    def _chains_from(
+        self, pos: int, ref: F64 | None, canonical: bool
+    ) -> tuple[F64, NDArray[np.int64], NDArray[np.int64], F64, F64]:
+        starts, branches = _starts(self.qs[pos], self.fs[pos], ref, self.robot, canonical=canonical)
+        held = self.steps.contact[pos:].copy()
+        held[0] = True
+        tab = StepTable(self.table.next[pos:], self.table.delta[pos:], self.table.length[pos:])
+        gen, cost, paths = greedy_chains(
+            self.qs[pos:], self.fs[pos:], starts, self.L, held=held, robot=self.robot, table=tab
+        )
+        return starts, branches, gen, cost, paths
+
+    def run(
+        self,
+        strategy: str,
+        q_current: F64 | None,
+        accept_start: Callable[[F64, F64], bool] | None,
+    ) -> None:
+        K = self.T.shape[0]
+        pos = 0
+        last = -1  # position of the last planned waypoint
+        while pos < K:
+            first_chain = last < 0
+            ref = q_current if first_chain else self.path[last]
+            starts, branches, gen, cost, paths = self._chains_from(pos, ref, first_chain)
+            cands = [
+                StartCandidate(starts[k], int(branches[k]), int(gen[k]), float(cost[k]))
+                for k in range(starts.shape[0])
+            ]
+            if first_chain:
+                order = start_order(cands, strategy, q_current)
+                chosen = None
+                for c in order:
+                    if accept_start is None or accept_start(starts[c], self.T[pos]):
+                        chosen = int(c)
+                        break
+                if chosen is None:
+                    chosen = int(order[0])  # no approach: the plan says so, the scan refuses it
+                self.candidates, self.chosen = cands, chosen
+            else:
+                order = start_order(cands, "longest", ref)
+                chosen = None
+                for c in order[:4]:
+                    tr = self._transfer(last, self.path[last], pos, starts[c], "reconfiguration")
+                    if tr is not None:
+                        self.transfers.append(tr)
+                        chosen = int(c)
+                        break
+                if chosen is None:
+                    self.dropped[pos] = True
+                    self.drop_detail[pos] = (
+                        "no collision-free transfer from the previous waypoint reaches any "
+                        "of its configurations"
+                    )
+                    pos += 1
+                    continue
+            n = int(gen[chosen])
+            chain = paths[chosen, :n]
+            n_ok, line_transfers = self._verify(pos, chain)
+            self.path[pos : pos + n_ok] = chain[:n_ok]
+            self.transfers.extend(line_transfers)
+            steps = np.linalg.norm(np.diff(chain[:n_ok], axis=0), axis=1)
+            self.chains.append(Chain(pos, n_ok, int(branches[chosen]), n, float(steps.sum())))
+            last = pos + n_ok - 1
+            pos += n_ok

@@ -7,8 +7,11 @@ than ``spacing_m``) and *padded* (interpolated lines where even the next line wi
 data is farther than ``spacing_m``), with all spacings measured in 3D on the
 surface. Each line splits into segments where it leaves the region (holes) or jumps
 in depth; segments are resampled at ``step_m`` along the surface, snake ordered,
-and given tool poses (SPEC §3: tool z = −outward normal, tool x = travel direction
-in the tangent plane).
+and given tool poses: tool z = −outward normal (SPEC §3), tool x = the line's direction
+in the tangent plane, in the line's canonical order. The travel direction alternates
+between +x and −x along the snake, so a line change does not turn the tool about its
+axis (SPEC §3 has x along the travel; for the linear-array CW probe only the axis of
+travel matters, and keeping the sign saves a wrist turn of π at every line).
 """
 
 from __future__ import annotations
@@ -232,12 +235,12 @@ def _resample(points: F64, step_m: float) -> F64:
 
 
 def tool_poses(points: F64, normals: F64, travel: F64) -> F64:
-    """Tool poses (M, 4, 4): z = −normal, x = travel projected into the tangent plane.
+    """Tool poses (M, 4, 4): z = −normal, x = ``travel`` projected into the tangent plane.
 
     Args:
         points: (M, 3) tcp positions [m].
         normals: (M, 3) outward unit normals.
-        travel: (M, 3) travel directions (need not be unit or tangent).
+        travel: (M, 3) directions for tool x (need not be unit or tangent).
     """
     z = -normals / np.linalg.norm(normals, axis=1, keepdims=True)
     x = travel - np.einsum("mk,mk->m", travel, z)[:, None] * z
@@ -330,7 +333,12 @@ def raster_path(
         C[miss] = P[miss]
     # Denoise: project each waypoint onto its aperture-sized plane fit.
     P = P - np.einsum("mk,mk->m", P - C, N)[:, None] * N
-    travel = _travel_directions(P, seg, cloud, direction, np.repeat(np.array(seg_line), counts))
+    line_of = np.repeat(np.array(seg_line), counts)
+    travel = _travel_directions(P, seg, cloud, direction, line_of)
+    # Tool x runs along the line in its canonical order (increasing column for rows,
+    # increasing row for columns): on a snake turn the travel reverses, the tool does
+    # not turn about its axis, so the next line is reached without a wrist turn.
+    axis_dir = travel * np.where(line_of % 2 == 0, 1.0, -1.0)[:, None]
     return RasterPath(
         points=P,
         normals=N,
@@ -338,7 +346,7 @@ def raster_path(
         line=np.repeat(np.array(seg_line, dtype=np.int64), counts),
         interpolated=np.repeat(np.array(seg_interp), counts),
         pixels=project_to_pixels(cloud, P),
-        T_base_tcp=tool_poses(P, N, travel),
+        T_base_tcp=tool_poses(P, N, axis_dir),
         line_keys=np.array([L.key for L in kept]),
     )
 

@@ -66,17 +66,20 @@ def test_rrt_goes_around_an_obstacle_on_the_line(hull_case: HullCase) -> None:
     assert robot.min_distance(env_truth[:1]) < 0.0
 
 
-def test_time_parameterisation_respects_limits() -> None:
+@pytest.mark.parametrize("scale", [1.0, 0.5])
+def test_time_parameterisation_respects_limits(scale: float) -> None:
     path = np.array(
         [[0, 0, 0, 0, 0, 0], [1.0, -0.5, 0.3, 2.0, 0, 0.1], [1.0, -0.5, 0.3, 2.0, 0.01, 0.1]]
     )
-    t = time_parameterize(path)
+    t = time_parameterize(path, scale=scale)
     ts = np.linspace(0, t[-1], 4001)
-    q = sample_trajectory(path, t, ts)
+    q = sample_trajectory(path, t, ts, scale=scale)
     v = np.diff(q, axis=0) / np.diff(ts)[:, None]
     a = np.diff(v, axis=0) / np.diff(ts)[1:, None]
-    assert np.all(np.abs(v) <= UR10E.v_max * 1.01)
-    assert np.all(np.abs(a) <= UR10E.a_max * 1.05)
-    assert np.allclose(sample_trajectory(path, t, t), path)
-    # the slowest joint (4: 2 rad at 180°/s, 300°/s²) sets the first segment's time
-    assert t[1] == pytest.approx(2.0 / np.pi + np.pi / (300 * np.pi / 180), rel=0.35)
+    assert np.all(np.abs(v) <= scale * UR10E.v_max * 1.01)
+    assert np.all(np.abs(a) <= scale * UR10E.a_max * 1.05)
+    assert np.allclose(sample_trajectory(path, t, t, scale=scale), path)
+    # the slowest joint (4: 2 rad at 180°/s, 300°/s², both scaled) sets the first
+    # segment's time: its own fastest trapezoid d/v + v/a
+    v4, a4 = scale * np.pi, scale * 300 * np.pi / 180
+    assert t[1] == pytest.approx(2.0 / v4 + v4 / a4, rel=0.02)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from typer.testing import CliRunner
 
 from backend.cli.plan import register
 from backend.perception.capture import Capture
+from backend.planning.document import PlanDocument
 from backend.planning.plan import make_plan
 from backend.robot import RobotModel
 from tests.perception.synthetic import distance_to_part, sigma_z
@@ -63,13 +65,22 @@ def test_plan_document(plan, hull_case: HullCase) -> None:  # type: ignore[no-un
         "total",
     }
     print("timings_ms", doc["timings_ms"])
-    # the approach runs from the capture configuration to the first waypoint's configuration
+    PlanDocument.model_validate(doc)  # the document model every reader uses
+    assert doc["version"] == 2 and doc["meta"]["approach_error"] is None
+    # the approach runs from the capture configuration to the standoff above waypoint 0
     ap = doc["approach"]
-    assert np.allclose(ap["path"][0], hull_case.capture.joint_positions)
-    assert np.allclose(ap["path"][-1], doc["joint_path"][0])
-    assert ap["times"][-1] > 0
-    # tool poses are the FK of the joint path
     model = RobotModel("cw_probe")
+    assert np.allclose(ap["path"][0], hull_case.capture.joint_positions)
+    T_up = np.asarray(doc["tool_poses"][0])
+    T_up[:3, 3] -= ap["standoff_m"] * T_up[:3, 2]
+    assert np.allclose(model.frame_pose(ap["path"][-1], "tcp"), T_up, atol=1e-6)
+    assert ap["times"][-1] > 0
+    assert doc["meta"]["planned_fraction"] > 0.97
+    est = doc["meta"]["estimated_duration_s"]
+    length = np.linalg.norm(np.diff([w["p"] for w in doc["waypoints"]], axis=0), axis=1).sum()
+    assert est["sweeps_s"] <= length / 0.03 + 1e-6
+    assert est["total_s"] == pytest.approx(est["approach_s"] + est["sweeps_s"] + est["transfers_s"])
+    # tool poses are the FK of the joint path
     for k in (0, n // 2, n - 1):
         assert np.allclose(
             model.frame_pose(doc["joint_path"][k], "tcp"), doc["tool_poses"][k], atol=1e-6
@@ -109,6 +120,22 @@ def test_cli_writes_plan(hull_case: HullCase, tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     doc = json.loads(out.read_text())
     assert doc["strategy"] == "closest" and doc["options"]["spacing_m"] == 0.03
+    # lines 30 mm apart with a 25 mm aperture leave strips between them unscanned
+    assert 0.8 < doc["meta"]["planned_fraction"] < 0.97
+    # what the operator reads: share of the region, rejections, the estimated duration
+    assert re.search(r"planned \d+\.\d % of the region", res.output)
+    assert "rejected 0 waypoints" in res.output
+    assert "estimated scan:" in res.output and "at 30 mm/s" in res.output
+    # a region that selects nothing of the image: a clear error, nothing written
+    out.unlink()
+    off = tmp_path / "off.json"
+    off.write_text('{"polygons": [[[2000, 2000], [2100, 2000], [2100, 2100]]]}')
+    res = CliRunner().invoke(
+        app, ["plan", "--capture", str(cap_dir), "--roi", str(off), "--out", str(out)]
+    )
+    assert res.exit_code == 2
+    assert "selects no pixel" in res.output and "nothing written" in res.output
+    assert not out.exists()
     bad = tmp_path / "bad.json"
     bad.write_text('{"polygons": [[[0, 0], [1, 1]]]}')
     res = CliRunner().invoke(
@@ -116,3 +143,30 @@ def test_cli_writes_plan(hull_case: HullCase, tmp_path: Path) -> None:
     )
     assert res.exit_code == 2
     assert "polygon 0 has 2 vertices" in res.output
+
+
+def test_cli_refuses_a_plan_below_the_minimum_coverage(tmp_path: Path) -> None:
+    from tests.planning.conftest import HOLE, make_case
+    from tests.perception.synthetic import HullScene
+
+    # a support post in front of the hull blocks part of the region (thesis Fig. 4.12)
+    case = make_case(HullScene(holes=[HOLE], post=(1.02, -0.05, 0.04, 0.12)))
+    cap_dir = write_capture_dir(case.capture, tmp_path / "cap")
+    roi = tmp_path / "roi.json"
+    roi.write_text(json.dumps(case.roi.to_json()))
+    app = typer.Typer()
+    register(app)
+
+    @app.command("noop")
+    def _noop() -> None:
+        pass
+
+    out = tmp_path / "plan.json"
+    args = ["plan", "--capture", str(cap_dir), "--roi", str(roi), "--out", str(out)]
+    res = CliRunner().invoke(app, [*args, "--min-coverage", "0.999"])
+    assert res.exit_code == 1, res.output
+    assert "below --min-coverage" in res.output and "collision" in res.output
+    assert not out.exists()
+    res = CliRunner().invoke(app, [*args, "--min-coverage", "0.5"])
+    assert res.exit_code == 0, res.output
+    assert out.exists() and "rejected" in res.output and "collision" in res.output
