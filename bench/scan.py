@@ -98,11 +98,11 @@ def _physics_alone(q: Any, period: float) -> dict[str, float]:
 
 def _scan_once(plan: Any, speed: float, *, instrumented: bool) -> dict[str, Any]:
     """One scan of ``plan`` on a fresh hull_section cell; the wrappers only when instrumented."""
-    from backend.control import ContactScanner, ScanConfig
-    from sim.cell import TruthLog, build_cell, start_configuration
+    from backend.control import ContactScanner, ScanConfig, start_configuration
+    from sim.cell import TruthLog, build_cell
 
-    cell = build_cell("hull_section", 0)
-    cell.reset_robot(start_configuration(cell, plan))
+    # the robot stands where the capture was taken; the scan starts with the approach
+    cell = build_cell("hull_section", 0, q0=start_configuration(plan))
     truth = TruthLog(cell) if instrumented else None
     robot: Any = _Timed(cell.robot, "sync") if instrumented else cell.robot
     lasers: Any = _Timed(cell.lasers, "read") if instrumented else cell.lasers

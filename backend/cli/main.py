@@ -21,6 +21,8 @@ app = typer.Typer(
     help="Robotic NDT inspection of large parts without a digital twin.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    # help texts carry units in brackets ("[m]"), which rich markup would swallow
+    rich_markup_mode=None,
 )
 app.add_typer(db_cli.app, name="db", help="Database migrations.")
 app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel jobs.")

@@ -3,9 +3,53 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+
+
+def _duration(s: float) -> str:
+    m, sec = divmod(round(s), 60)
+    return f"{m} min {sec:02d} s" if m else f"{sec} s"
+
+
+def _summary(p: Any, out: Path) -> list[str]:
+    """Human-readable lines about a plan."""
+    m = p.meta
+    est = m["estimated_duration_s"]
+    speed = m["execution_model"]["speed_m_s"]
+    lines = [
+        f"wrote {out}: {m['n_waypoints']} of {m['n_raster_waypoints']} waypoints on "
+        f"{m['n_lines']} lines, {m['n_chains']} chain(s), {m['n_transfers']} transfer(s) "
+        f"({m['n_reconfigurations']} reconfiguration(s))",
+        f"planned {100 * m['planned_fraction']:.1f} % of the region (surface within half the "
+        "probe aperture of the contact path)",
+    ]
+    if m["n_rejected"]:
+        parts = ", ".join(f"{k} {v}" for k, v in sorted(m["rejection_breakdown"].items()))
+        lines.append(f"rejected {m['n_rejected']} waypoint(s): {parts}")
+    else:
+        lines.append("rejected 0 waypoints")
+    if p.approach is not None:
+        how = "RRT-Connect" if p.approach.used_rrt else "joint line"
+        lines.append(f"approach: {p.approach.duration_s:.1f} s ({how})")
+    lines.append(
+        f"estimated scan: {_duration(est['total_s'])} (approach {_duration(est['approach_s'])}, "
+        f"sweeps {_duration(est['sweeps_s'])} at {1e3 * speed:.0f} mm/s, transfers "
+        f"{_duration(est['transfers_s'])})"
+    )
+    lines.append(f"planning took {p.timings_ms['total'] / 1e3:.2f} s")
+    return lines
+
+
+def _why_rejected(p: Any, limit: int = 3) -> str:
+    """The most frequent rejection details."""
+    counts: dict[str, int] = {}
+    for r in p.cspace.rejected:
+        key = f"{r.reason}: {r.detail}"
+        counts[key] = counts.get(key, 0) + 1
+    top = sorted(counts.items(), key=lambda kv: -kv[1])[:limit]
+    return "; ".join(f"{n} × {k}" for k, n in top)
 
 
 def register(app: typer.Typer) -> None:
@@ -15,17 +59,47 @@ def register(app: typer.Typer) -> None:
     def plan(
         capture: Annotated[Path, typer.Option("--capture", help="Capture directory.")],
         roi: Annotated[
-            Path, typer.Option("--roi", help='roi.json: {"polygons": [[[u, v], ...]]}.')
+            Path, typer.Option("--roi", help='roi.json: {"polygons": [[[u, v], ...]]} [px].')
         ],
         out: Annotated[Path, typer.Option("--out", help="Where to write plan.json.")],
-        strategy: Annotated[str, typer.Option(help="closest | longest | shortest")] = "longest",
-        direction: Annotated[str, typer.Option(help="rows | cols")] = "rows",
-        spacing: Annotated[float, typer.Option("--spacing", help="Line spacing [m].")] = 0.020,
-        step: Annotated[float, typer.Option("--step", help="Waypoint step [m].")] = 0.010,
-        locate: Annotated[str, typer.Option(help="large | none")] = "large",
-        margin: Annotated[float, typer.Option("--margin", help="Safety margin [m].")] = 0.01,
+        strategy: Annotated[
+            str, typer.Option(help="First start: closest | longest | shortest.")
+        ] = "longest",
+        direction: Annotated[str, typer.Option(help="Raster lines along rows | cols.")] = "rows",
+        spacing: Annotated[
+            float, typer.Option("--spacing", help="Largest line spacing on the surface [m].")
+        ] = 0.020,
+        step: Annotated[
+            float, typer.Option("--step", help="Largest waypoint step along a line [m].")
+        ] = 0.010,
+        locate: Annotated[
+            str, typer.Option(help="large (keep the part nearest the camera) | none.")
+        ] = "large",
+        margin: Annotated[
+            float, typer.Option("--margin", help="Collision safety margin [m].")
+        ] = 0.01,
+        standoff: Annotated[
+            float,
+            typer.Option(
+                "--standoff", help="Approach end and transfer lift above the surface [m]."
+            ),
+        ] = 0.02,
+        min_coverage: Annotated[
+            float,
+            typer.Option(
+                "--min-coverage",
+                min=0.0,
+                max=1.0,
+                help="Fail (exit 1, nothing written) when the plan covers less of the region [1].",
+            ),
+        ] = 0.9,
     ) -> None:
-        """Plan a collision-checked raster scan (plan.json, docs/plan-format.md)."""
+        """Plan a collision-checked raster scan (plan.json, docs/plan-format.md).
+
+        Exit status: 0 plan written; 1 the plan covers less than --min-coverage of the
+        region or has no approach from the capture configuration (nothing written); 2 bad
+        input (nothing written).
+        """
         from rich.console import Console
         from rich.progress import Progress
 
@@ -53,15 +127,28 @@ def register(app: typer.Typer) -> None:
                     step_m=step,
                     locate=locate,  # type: ignore[arg-type]
                     margin_m=margin,
+                    standoff_m=standoff,
                     progress=progress,
                 )
-            p.write(out)
         except HullscanError as exc:
-            console.print(f"[red]error:[/red] {exc.message}")
+            typer.echo(f"error: {exc.message}; nothing written", err=True)
             raise typer.Exit(code=2) from exc
-        m = p.meta
-        console.print(
-            f"wrote {out}: {m['n_waypoints']} waypoints on {m['n_lines']} lines, "
-            f"{m['n_rejected']} rejected, strategy {p.cspace.strategy}, "
-            f"{p.timings_ms['total']:.0f} ms"
-        )
+        share = float(p.meta["planned_fraction"])
+        if p.approach is None:
+            typer.echo(
+                "error: no collision-free approach from the capture configuration: "
+                f"{p.meta['approach_error']}; nothing written",
+                err=True,
+            )
+            raise typer.Exit(code=1)
+        if share < min_coverage:
+            typer.echo(
+                f"error: the plan covers {100 * share:.1f} % of the region, below "
+                f"--min-coverage {100 * min_coverage:.0f} % ({p.meta['n_rejected']} waypoints "
+                f"rejected: {_why_rejected(p)}); nothing written (--min-coverage 0 keeps it)",
+                err=True,
+            )
+            raise typer.Exit(code=1)
+        p.write(out)
+        for line in _summary(p, out):
+            typer.echo(line)

@@ -25,20 +25,30 @@ def scan(
     """Run PLAN on SCENE's station and write telemetry, C-scans, friction maps, twin, summary."""
     from rich.progress import BarColumn, Progress, TextColumn
 
-    from backend.control import ContactScanner, ControlError, ScanConfig, load_plan
+    from backend.control import (
+        ContactScanner,
+        ControlError,
+        ScanConfig,
+        load_plan,
+        start_configuration,
+    )
+    from backend.core.errors import HullscanError
     from backend.reconstruction import write_scan_dir
-    from sim.cell import build_cell, start_configuration
+    from sim.cell import build_cell
+    from sim.scene import load_scene
 
-    try:
-        p = load_plan(plan)
-    except ControlError as exc:
-        typer.echo(f"error: {exc.message}", err=True)
-        raise typer.Exit(code=2) from exc
     if not 0.0 < speed <= 0.1:
         typer.echo("error: --speed must be in (0, 0.1] m/s", err=True)
         raise typer.Exit(code=2)
-    cell = build_cell(scene, station, seed=seed)
-    cell.reset_robot(start_configuration(cell, p))
+    try:
+        p = load_plan(plan)
+        sc = load_scene(scene)
+        # the robot stands where the capture was taken; the scan starts with the approach
+        q0 = start_configuration(p, scene=sc.name, station=station)
+    except (ControlError, HullscanError) as exc:
+        typer.echo(f"error: {exc.message}", err=True)
+        raise typer.Exit(code=2) from exc
+    cell = build_cell(sc, station, q0=q0, seed=seed)
     with Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}")
     ) as bar:

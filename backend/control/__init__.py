@@ -21,9 +21,11 @@ from .orientation import laser_plane_normal_tcp as laser_plane_normal_tcp
 from .orientation import minimal_rotation as minimal_rotation
 from .orientation import orientation_error as orientation_error
 from .orientation import surface_rotation as surface_rotation
+from .plan import PlannedTransfer as PlannedTransfer
 from .plan import ScanPlan as ScanPlan
 from .plan import load_plan as load_plan
 from .plan import plan_from_dict as plan_from_dict
+from .plan import start_configuration as start_configuration
 from .recorder import STAGES as STAGES
 from .recorder import Recorder as Recorder
 from .safety import SafetyLimits as SafetyLimits

@@ -71,6 +71,9 @@ class ScanConfig:
             reached by lifting off and re-coupling [m].
         free_speed_m_s: Speed of free Cartesian moves [m/s].
         approach_tolerance_rad: Joint-space tolerance of approach waypoints [rad].
+        transfer_tolerance_rad: Largest joint deviation from a planned transfer's first
+            configuration after the lift (contact compliance moves the arm a little from
+            the planned waypoint) [rad].
         max_stage_s: Time limit of any single motion stage [s] (simulated time).
         check_every: Periods between calls of the cancellation check.
     """
@@ -94,6 +97,7 @@ class ScanConfig:
     lift_gap_m: float = 0.03
     free_speed_m_s: float = 0.1
     approach_tolerance_rad: float = 1e-3
+    transfer_tolerance_rad: float = 0.05
     max_stage_s: float = 60.0
     check_every: int = 50
 
@@ -189,7 +193,11 @@ class ContactScanner:
             self._couple(plan, 0)
             self._settle()
             for i in range(len(plan)):
-                if i > 0 and plan.segment[i] != plan.segment[i - 1]:
+                if i > 0 and plan.transfers is not None:
+                    # the planner's decision: a checked transfer, else a step in contact
+                    if i in plan.transfers:
+                        self._planned_transfer(plan, i, plan.transfers[i])
+                elif i > 0 and plan.segment[i] != plan.segment[i - 1]:
                     gap = float(np.linalg.norm(plan.points_base[i] - plan.points_base[i - 1]))
                     if gap > self.cfg.lift_gap_m:
                         self._transfer(plan, i)
@@ -383,10 +391,52 @@ class ContactScanner:
             if s.t_s > t_end:
                 raise ProtectiveStopError("timeout", "approach did not reach its configuration")
 
+    def _follow(self, path: F64, times: F64, scale: float) -> None:
+        """Stream a planned, timed joint path (its synchronised trapezoids), then wait
+        until the arm is at its last vertex."""
+        from backend.planning.motion import sample_trajectory
+
+        period = self.robot.control_period_s
+        t = np.arange(1, int(np.ceil(times[-1] / period)) + 1) * period
+        for q in sample_trajectory(path, times, t, scale=scale):
+            self.robot.command_joint_positions(q)
+            self._step(None, compute_s=0.0)
+        self.robot.command_joint_positions(path[-1])
+        self._settle_at(path[-1])
+
+    def _settle_at(self, q: F64) -> None:
+        t_end = self.robot.state().t_s + 2.0
+        while True:
+            s = self._step(None, compute_s=0.0)
+            if np.max(np.abs(s.q - q)) < self.cfg.approach_tolerance_rad:
+                return
+            if s.t_s > t_end:
+                raise ProtectiveStopError(
+                    "timeout", "the arm did not reach the planned configuration"
+                )
+
+    def _check_at(self, q: F64, what: str, tolerance_rad: float) -> None:
+        """Refuse to go on when the arm is not where the plan's next motion starts."""
+        now = self.robot.state().q
+        dev = float(np.max(np.abs(now - q)))
+        if dev > tolerance_rad:
+            raise ProtectiveStopError(
+                "deviation",
+                f"the arm is {dev:.3f} rad from where the plan's {what} starts "
+                f"(tolerance {tolerance_rad:g} rad); it was checked from there only",
+            )
+
     def _approach(self, plan: ScanPlan) -> None:
         self._progress("approach")
-        for q in plan.approach:
-            self._joint_move(np.asarray(q))
+        if plan.approach_times is not None and len(plan.approach):
+            # a planned approach: from where the robot is, along the checked path, timed
+            self._check_at(plan.approach[0], "approach", self.cfg.approach_tolerance_rad * 10)
+            self._follow(plan.approach, plan.approach_times, plan.speed_scale)
+            if plan.standoff_m is not None:
+                return  # it ends at the standoff above waypoint 0; coupling follows
+        else:
+            for q in plan.approach:
+                self._joint_move(np.asarray(q))
         T = self._target_pose(plan, 0, self.cfg.standoff_m)
         sol = ik_tcp(T, self.tool).q[0]
         q = nearest_solution(sol, self.robot.state().q)
@@ -487,13 +537,24 @@ class ContactScanner:
             if s.t_s > t_end:
                 raise ProtectiveStopError("timeout", f"waypoint {i} not reached in time")
 
-    def _lift(self) -> None:
+    def _lift(self, standoff_m: float | None = None) -> None:
         """Move back along tool z by the standoff (free, over-force guarded)."""
         self._progress("transfer")
         s = self.robot.state()
         T = s.T_base_tcp.copy()
-        T[:3, 3] -= self.cfg.standoff_m * T[:3, 2]
+        T[:3, 3] -= (self.cfg.standoff_m if standoff_m is None else standoff_m) * T[:3, 2]
         self._free_move(T)
+
+    def _planned_transfer(self, plan: ScanPlan, i: int, tr: Any) -> None:
+        """The planner's transfer into waypoint i: lift by its standoff, its timed joint
+        path (from the lifted configuration it was checked from), couple and settle."""
+        self._lift(tr.standoff_m)
+        self._wp = i
+        self._check_at(tr.path[0], f"transfer to waypoint {i}", self.cfg.transfer_tolerance_rad)
+        self._joint_move(tr.path[0])
+        self._follow(tr.path, tr.times, plan.speed_scale)
+        self._couple(plan, i)
+        self._settle()
 
     def _transfer(self, plan: ScanPlan, i: int) -> None:
         """Lift, move over the next segment's start, couple and settle.

@@ -21,7 +21,9 @@ class PlanOptions(BaseModel):
     margin_m: float = Field(0.01, ge=0.0, le=0.2)
     jump_threshold_rad: float = Field(0.5, gt=0.0, le=6.3)
     locate: Literal["large", "none"] = "large"
-    standoff_m: float = Field(0.05, ge=0.0, le=0.5)
+    standoff_m: float = Field(
+        0.02, gt=0.0, le=0.5, description="Approach end and transfer lift above the surface [m]."
+    )
     seed: int = 0
 
 
@@ -70,6 +72,12 @@ def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
         "plan_digest": info.digest,
         "n_waypoints": doc["meta"]["n_waypoints"],
         "n_rejected": doc["meta"]["n_rejected"],
+        "rejection_breakdown": doc["meta"]["rejection_breakdown"],
+        "planned_fraction": doc["meta"]["planned_fraction"],
+        "n_transfers": doc["meta"]["n_transfers"],
+        "approach_found": plan.approach is not None,
+        "approach_error": doc["meta"]["approach_error"],
+        "estimated_duration_s": doc["meta"]["estimated_duration_s"]["total_s"],
         "strategy": doc["strategy"],
         "timings_ms": doc["timings_ms"],
     }
@@ -87,8 +95,14 @@ def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
                 n_waypoints=int(doc["meta"]["n_waypoints"]),
                 n_lines=int(doc["meta"]["n_lines"]),
                 reachable_fraction=doc["meta"]["n_waypoints"] / n_raster,
-                estimated_duration_s=None if plan.approach is None else plan.approach.duration_s,
-                summary={"timings_ms": doc["timings_ms"], "n_rejected": doc["meta"]["n_rejected"]},
+                estimated_duration_s=doc["meta"]["estimated_duration_s"]["total_s"],
+                summary={
+                    "timings_ms": doc["timings_ms"],
+                    "n_rejected": doc["meta"]["n_rejected"],
+                    "planned_fraction": doc["meta"]["planned_fraction"],
+                    "approach_error": doc["meta"]["approach_error"],
+                    "estimated_duration_s": doc["meta"]["estimated_duration_s"],
+                },
                 job_id=ctx.job_id,
             )
             result["plan_id"] = row.id

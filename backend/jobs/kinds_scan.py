@@ -87,17 +87,20 @@ def _load_plan_json(ctx: JobContext, ref: str) -> tuple[dict[str, Any], str | No
 @job_kind("scan", params=ScanParams)
 def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     """Execute a raster plan as a force-controlled contact scan in the simulated cell."""
-    from backend.control import ContactScanner, ScanConfig, plan_from_dict
-    from sim.cell import Faults, build_cell, start_configuration
+    from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration
+    from sim.cell import Faults, build_cell
+    from sim.scene import load_scene
 
     ctx.report(0.01, stage="loading", message=params.scene)
     doc, plan_id = _load_plan_json(ctx, params.plan)
     plan = plan_from_dict(doc)
+    scene = load_scene(params.scene)
+    # the robot stands where the capture was taken; the scan starts with the approach
+    q0 = start_configuration(plan, scene=scene.name, station=params.station)
     faults = None
     if params.faults is not None:
         faults = Faults(tuple(params.faults.blocked_lasers), params.faults.force_spike)
-    cell = build_cell(params.scene, params.station, seed=params.seed, faults=faults)
-    cell.reset_robot(start_configuration(cell, plan))
+    cell = build_cell(scene, params.station, q0=q0, seed=params.seed, faults=faults)
     last = [0.0]
 
     def on_state(s: Any, force_n: float) -> None:

@@ -34,14 +34,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     import numpy as np
 
-    from backend.control import ContactScanner, ScanConfig, plan_from_dict
+    from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration
     from backend.reconstruction import distance_to_mesh, write_scan_dir
     from sim.cell import (
         TruthLog,
         build_cell,
         plan_station_roi,
         roi_true_surface,
-        start_configuration,
         truth_metrics,
     )
 
@@ -49,8 +48,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     plan = plan_from_dict(planned.plan)
     print(f"plan: {len(plan)} waypoints in {planned.plan_time_s:.1f} s")
 
-    cell = build_cell(args.scene, args.station)
-    cell.reset_robot(start_configuration(cell, plan))
+    # the robot stands where the capture was taken; the scan starts with the approach
+    cell = build_cell(args.scene, args.station, q0=start_configuration(plan))
     truth = TruthLog(cell)  # ground truth after every control period (simulator only)
     scanner = ContactScanner(
         cell.robot, cell.lasers, cell.probe, config=ScanConfig(speed_m_s=args.speed)

@@ -81,11 +81,21 @@ def plan_from_document(plan_id: str, doc: dict[str, Any]) -> PlanView:
     if doc.get("strategy"):
         parts.append(f"Start: {doc['strategy']}.")
     ap = doc.get("approach")
+    meta = doc.get("meta") or {}
     if ap:
         parts.append(
             f"Approach {ap.get('duration_s', 0):.1f} s"
             + (" (RRT-Connect)." if ap.get("used_rrt") else " (joint line).")
         )
+    elif meta.get("approach_error"):
+        parts.append(f"No approach ({meta['approach_error']}): the scan will refuse this plan.")
+    if meta.get("planned_fraction") is not None:
+        parts.append(f"Planned {100 * float(meta['planned_fraction']):.1f} % of the region.")
+    if meta.get("n_transfers"):
+        parts.append(f"{meta['n_transfers']} transfer(s).")
+    est = meta.get("estimated_duration_s")
+    if isinstance(est, dict) and "total_s" in est:
+        parts.append(f"Estimated scan {float(est['total_s']) / 60:.1f} min.")
     return PlanView(plan_id, points, normals, rejected, q_start, " ".join(parts))
 
 

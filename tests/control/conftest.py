@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from backend.control import ContactScanner, ScanConfig, ScanResult, plan_from_dict
+from backend.control import start_configuration as planned_start
 from sim.cell import Faults, SimCell, TruthLog, build_cell, start_configuration, truth_raster_plan
 
 
@@ -30,9 +31,14 @@ def run_plan(
     cell: SimCell | None = None,
 ) -> Run:
     """Execute a plan document in a fresh MuJoCo cell, logging the contact ground truth."""
-    cell = cell or build_cell(scene, station, faults=faults)
     plan = plan_from_dict(doc)
-    cell.reset_robot(start_configuration(cell, plan))
+    if plan.transfers is not None:
+        # a planner plan: the robot stands where the capture was taken
+        cell = cell or build_cell(scene, station, faults=faults, q0=planned_start(plan))
+    else:
+        # a ground-truth fixture: put the robot at its start
+        cell = cell or build_cell(scene, station, faults=faults)
+        cell.reset_robot(start_configuration(cell, plan))
     truth = TruthLog(cell)
     scanner = ContactScanner(
         cell.robot,
