@@ -533,20 +533,33 @@ def _try_yaws(
     checker: CollisionChecker,
     robot: RobotDescription,
 ) -> list[Rejection]:
-    """Turn blocked waypoints about their normal (in place); the still-blocked rejections."""
-    todo = {r.index: r for r in rejected}
-    for yaw in YAW_ALTERNATIVES:
-        if not todo:
-            break
-        idx = np.array(sorted(todo), dtype=np.int64)
-        T = T_all[idx] @ _rz(yaw)
-        q, f, _ = collision_free_sets(T, checker, robot=robot)
-        ok = f.any(axis=1)
-        for j in np.nonzero(ok)[0]:
-            i = int(idx[j])
-            T_all[i], q_sets[i], free[i] = T[j], q[j], f[j]
-            del todo[i]
-    return [todo[i] for i in sorted(todo)]
+    """Turn blocked waypoints about their normal (in place); the still-blocked rejections.
+
+    All alternative yaws of all blocked waypoints are checked in one batch; a waypoint
+    takes its predecessor's yaw when that one was turned too and the yaw is free here
+    (a run of turned waypoints stays one chain), else the first free yaw of
+    :data:`YAW_ALTERNATIVES`.
+    """
+    idx = np.array([r.index for r in rejected], dtype=np.int64)
+    n_yaw = len(YAW_ALTERNATIVES)
+    T = np.concatenate([T_all[idx] @ _rz(y) for y in YAW_ALTERNATIVES])
+    q, f, _ = collision_free_sets(T, checker, robot=robot)
+    ok = f.any(axis=1).reshape(n_yaw, idx.size)
+    chosen: dict[int, int] = {}
+    still = []
+    for col, (i, rej) in enumerate(zip(idx.tolist(), rejected, strict=True)):
+        prev = chosen.get(i - 1)
+        if prev is not None and ok[prev, col]:
+            y = prev
+        elif ok[:, col].any():
+            y = int(np.argmax(ok[:, col]))
+        else:
+            still.append(rej)
+            continue
+        chosen[i] = y
+        row = y * idx.size + col
+        T_all[i], q_sets[i], free[i] = T[row], q[row], f[row]
+    return still
 
 
 class _ChainPlanner:
