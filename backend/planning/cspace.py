@@ -38,12 +38,14 @@ from backend.robot import UR10E, RobotDescription, ik_flange
 from .collision import CollisionChecker
 from .errors import NoPlanError, PlanInputError
 from .motion import SPEED_SCALE, step_displacement
-from .transfers import Transfer, TransferKind, plan_transfer
+from .transfers import STANDOFF_FACTORS, Transfer, TransferKind, connect_lifts, free_lift
 
 F64 = NDArray[np.float64]
 Strategy = Literal["closest", "longest", "shortest"]
 STRATEGIES: tuple[str, ...] = ("closest", "longest", "shortest")
 YAW_ALTERNATIVES: tuple[float, ...] = (np.pi, 0.5 * np.pi, -0.5 * np.pi)
+BACKTRACK = 40
+"""Waypoints a chain may give back to end where the arm can lift off for a transfer."""
 """Tool yaws [rad] about the normal tried for a waypoint blocked at its planned yaw."""
 
 
@@ -602,33 +604,85 @@ class _ChainPlanner:
             "transfer_checks": 0,
             "contact_steps": 0,
             "contact_states_checked": 0,
+            "backtracked": 0,
         }
+        self._lifts: dict[tuple[int, float, bytes], F64 | None] = {}
+        self._excluded: dict[int, set[int]] = {}
 
     # -- transfers ------------------------------------------------------------------
+    def _lift(self, k: int, q: F64, factor: float) -> F64 | None:
+        """The free lift at waypoint k from configuration q (cached), or None."""
+        key = (k, factor, np.round(q, 9).tobytes())
+        if key not in self._lifts:
+            self._lifts[key] = free_lift(
+                self.checker,
+                self.T[k],
+                q,
+                self.standoff_m * factor,
+                resolution_rad=self.free_res,
+                robot=self.robot,
+            )
+        return self._lifts[key]
+
+    def _can_lift(self, k: int) -> bool:
+        return any(self._lift(k, self.path[k], f) is not None for f in STANDOFF_FACTORS)
+
     def _transfer(self, a: int, qa: F64, b: int, qb: F64, kind: TransferKind) -> Transfer | None:
-        t = time.perf_counter()
-        tr = plan_transfer(
-            self.checker,
-            self.T[a],
-            qa,
-            self.T[b],
-            qb,
-            before=b,
-            kind=kind,
-            standoff_m=self.standoff_m,
-            resolution_rad=self.free_res,
-            rrt_time_s=min(self.rrt_time_s, max(self.rrt_left_s, 0.0)),
-            seed=self.seed + b,
-            robot=self.robot,
-            speed_scale=self.speed_scale,
-        )
-        dt = time.perf_counter() - t
-        self.stats["transfer_checks"] += 1
-        if tr is not None and tr.used_rrt:
-            self.stats["rrt_calls"] += 1
-        if dt > 0.05:  # only RRT-Connect takes this long
-            self.rrt_left_s -= dt
-        return tr
+        """A checked transfer from waypoint a to b (each factor of the standoff in turn)."""
+        for f in STANDOFF_FACTORS:
+            up_a = self._lift(a, qa, f)
+            if up_a is None:
+                continue
+            up_b = self._lift(b, qb, f)
+            if up_b is None:
+                continue
+            t = time.perf_counter()
+            tr = connect_lifts(
+                self.checker,
+                up_a,
+                up_b,
+                before=b,
+                kind=kind,
+                standoff_m=self.standoff_m * f,
+                resolution_rad=self.free_res,
+                rrt_time_s=min(self.rrt_time_s, max(self.rrt_left_s, 0.0)),
+                seed=self.seed + b,
+                robot=self.robot,
+                speed_scale=self.speed_scale,
+            )
+            dt = time.perf_counter() - t
+            self.stats["transfer_checks"] += 1
+            if dt > 0.05:  # only RRT-Connect takes this long
+                self.rrt_left_s -= dt
+            if tr is not None:
+                self.stats["rrt_calls"] += int(tr.used_rrt)
+                return tr
+        return None
+
+    def _back_up(self, last: int) -> int:
+        """The last waypoint of the current chain where the arm can lift off, looking back
+        at most :data:`BACKTRACK` waypoints (not before the chain's first or past a
+        transfer); the waypoints after it are un-planned. −1 when there is none."""
+        chain = self.chains[-1]
+        floor = max(chain.first, last - BACKTRACK)
+        floor = max([floor, *(t.before for t in self.transfers if t.before <= last)])
+        k = last
+        while k >= floor and not self._can_lift(k):
+            k -= 1
+        if k < floor:
+            return -1
+        if k < last:
+            # the next chain must leave on another branch: this one leads into the dead end
+            for j in range(k + 1, last + 1):
+                b = branch_of(self.path[j][None], self.qs[j])[0]
+                self._excluded[j] = {int(b)} if b >= 0 else set()
+            self.path[k + 1 : last + 1] = np.nan
+            steps = np.linalg.norm(np.diff(self.path[chain.first : k + 1], axis=0), axis=1)
+            self.chains[-1] = Chain(
+                chain.first, k + 1 - chain.first, chain.branch, chain.gen_count, float(steps.sum())
+            )
+            self.stats["backtracked"] += last - k
+        return k
 
     # -- checking a chain ------------------------------------------------------------
     def _contact_steps_free(self, first: int, chain: F64) -> NDArray[np.bool_]:
@@ -687,7 +741,14 @@ class _ChainPlanner:
     def _chains_from(
         self, pos: int, ref: F64 | None, canonical: bool
     ) -> tuple[F64, NDArray[np.int64], NDArray[np.int64], F64, F64]:
-        starts, branches = _starts(self.qs[pos], self.fs[pos], ref, self.robot, canonical=canonical)
+        fs0 = self.fs[pos].copy()
+        for b in self._excluded.get(pos, ()):
+            fs0[b] = False
+        if not fs0.any():
+            z = np.zeros((0, 6))
+            e = np.zeros(0, np.int64)
+            return z, e, e, np.zeros(0), np.zeros((0, self.T.shape[0] - pos, 6))
+        starts, branches = _starts(self.qs[pos], fs0, ref, self.robot, canonical=canonical)
         held = self.steps.contact[pos:].copy()
         held[0] = True
         tab = StepTable(self.table.next[pos:], self.table.delta[pos:], self.table.length[pos:])
@@ -709,6 +770,14 @@ class _ChainPlanner:
             first_chain = last < 0
             ref = q_current if first_chain else self.path[last]
             starts, branches, gen, cost, paths = self._chains_from(pos, ref, first_chain)
+            if starts.shape[0] == 0:
+                self.dropped[pos] = True
+                self.drop_detail[pos] = (
+                    "reachable only on an IK branch that leads into a dead end (the arm "
+                    "cannot lift off before that chain breaks)"
+                )
+                pos += 1
+                continue
             cands = [
                 StartCandidate(starts[k], int(branches[k]), int(gen[k]), float(cost[k]))
                 for k in range(starts.shape[0])
@@ -724,6 +793,18 @@ class _ChainPlanner:
                     chosen = int(order[0])  # no approach: the plan says so, the scan refuses it
                 self.candidates, self.chosen = cands, chosen
             else:
+                src = last if self._can_lift(last) else self._back_up(last)
+                if src < 0:
+                    # the arm cannot leave the chain: nothing after it is reachable from here
+                    for k in range(pos, K):
+                        self.dropped[k] = True
+                        self.drop_detail[k] = (
+                            f"the arm cannot lift off near kept waypoint {last} to reach it"
+                        )
+                    break
+                if src != last:
+                    last, pos = src, src + 1
+                    continue  # plan the next chain from the waypoint after src
                 order = start_order(cands, "longest", ref)
                 chosen = None
                 for c in order[:4]:

@@ -32,8 +32,8 @@ from .motion import SPEED_SCALE, connect, densify, time_parameterize
 
 F64 = NDArray[np.float64]
 TransferKind = Literal["line", "reconfiguration"]
-FAR = 1e6
-"""Patch centre for states far from contact (no cloud point is that close)."""
+STANDOFF_FACTORS: tuple[float, ...] = (1.0, 2.0, 3.0)
+"""Multiples of the standoff tried when the lift or descent is blocked."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +103,63 @@ def check_lift(
     return bool(np.all(checker.free(S, patch_centers=patch)))
 
 
+def free_lift(
+    checker: CollisionChecker,
+    T_base_tcp: F64,
+    q: F64,
+    standoff_m: float,
+    *,
+    resolution_rad: float = 0.005,
+    robot: RobotDescription = UR10E,
+) -> F64 | None:
+    """The lift (reversed: the descent) at a waypoint when it is free: its configurations
+    (n, 6) from the waypoint to the standoff; None when it has no IK on ``q``'s branch, the
+    standoff configuration collides (no patch) or the lift does (patch at the waypoint)."""
+    up = standoff_states(checker, T_base_tcp, q, standoff_m, robot=robot)
+    if up is None or not checker.free(up[-1:])[0]:
+        return None
+    if not check_lift(checker, up, T_base_tcp[:3, 3], resolution_rad):
+        return None
+    return up
+
+
+def connect_lifts(
+    checker: CollisionChecker,
+    up_a: F64,
+    up_b: F64,
+    *,
+    before: int,
+    kind: TransferKind,
+    standoff_m: float,
+    resolution_rad: float = 0.005,
+    rrt_time_s: float = 0.5,
+    seed: int = 0,
+    robot: RobotDescription = UR10E,
+    speed_scale: float = SPEED_SCALE,
+) -> Transfer | None:
+    """The transfer between two free lifts (:func:`free_lift`): the joint line between
+    their standoff configurations, else RRT-Connect; None when neither is found."""
+    c = connect(
+        checker,
+        up_a[-1],
+        up_b[-1],
+        resolution_rad=resolution_rad,
+        rrt_time_s=rrt_time_s,
+        seed=seed,
+        robot=robot,
+    )
+    if c is None:
+        return None
+    return Transfer(
+        before=before,
+        kind=kind,
+        standoff_m=float(standoff_m),
+        path=c.path,
+        times=time_parameterize(c.path, robot, scale=speed_scale),
+        used_rrt=c.used_rrt,
+    )
+
+
 def plan_transfer(
     checker: CollisionChecker,
     T_a: F64,
@@ -113,7 +170,7 @@ def plan_transfer(
     before: int,
     kind: TransferKind,
     standoff_m: float = 0.02,
-    standoffs: tuple[float, ...] = (1.0, 2.0, 3.0),
+    standoffs: tuple[float, ...] = STANDOFF_FACTORS,
     resolution_rad: float = 0.005,
     rrt_time_s: float = 0.5,
     seed: int = 0,
@@ -128,34 +185,26 @@ def plan_transfer(
     """
     for factor in standoffs:
         s = standoff_m * factor
-        up_a = standoff_states(checker, T_a, q_a, s, robot=robot)
-        up_b = standoff_states(checker, T_b, q_b, s, robot=robot)
-        if up_a is None or up_b is None:
+        kw = {"resolution_rad": resolution_rad, "robot": robot}
+        up_a = free_lift(checker, T_a, q_a, s, **kw)  # type: ignore[arg-type]
+        if up_a is None:
             continue
-        ends_free = checker.free(np.stack([up_a[-1], up_b[-1]]))
-        if not ends_free.all():
+        up_b = free_lift(checker, T_b, q_b, s, **kw)  # type: ignore[arg-type]
+        if up_b is None:
             continue
-        if not check_lift(checker, up_a, T_a[:3, 3], resolution_rad):
-            continue
-        if not check_lift(checker, up_b, T_b[:3, 3], resolution_rad):
-            continue
-        c = connect(
+        tr = connect_lifts(
             checker,
-            up_a[-1],
-            up_b[-1],
+            up_a,
+            up_b,
+            before=before,
+            kind=kind,
+            standoff_m=s,
             resolution_rad=resolution_rad,
             rrt_time_s=rrt_time_s,
             seed=seed,
             robot=robot,
+            speed_scale=speed_scale,
         )
-        if c is None:
-            continue
-        return Transfer(
-            before=before,
-            kind=kind,
-            standoff_m=float(s),
-            path=c.path,
-            times=time_parameterize(c.path, robot, scale=speed_scale),
-            used_rrt=c.used_rrt,
-        )
+        if tr is not None:
+            return tr
     return None

@@ -197,9 +197,12 @@ def test_plan_has_an_approach_from_the_capture_configuration(hs: HullSection, pl
     ap = doc["approach"]
     assert ap is not None
     assert np.allclose(ap["path"][0], hs.capture.joint_positions)
-    assert np.allclose(ap["path"][-1], doc["joint_path"][0])
-    assert len(doc["joint_path"]) > 0.95 * doc["meta"]["n_raster_waypoints"]
     model = RobotModel("cw_probe")
+    # it ends at the standoff above the first waypoint, on its configuration's branch
+    T_up = np.asarray(doc["tool_poses"][0])
+    T_up[:3, 3] -= ap["standoff_m"] * T_up[:3, 2]
+    assert np.allclose(model.frame_pose(ap["path"][-1], "tcp"), T_up, atol=1e-6)
+    assert len(doc["joint_path"]) > 0.95 * doc["meta"]["n_raster_waypoints"]
     for k in np.linspace(0, len(doc["joint_path"]) - 1, 25).astype(int):
         assert np.allclose(
             model.frame_pose(doc["joint_path"][k], "tcp"), doc["tool_poses"][k], atol=1e-6
