@@ -90,6 +90,12 @@ def test_capture_round_trip_and_perception_loader(hull_capture, tmp_path) -> Non
     assert [m.payload for m in back.markers_base] == [m.payload for m in hull_capture.markers_base]
     other = load_capture(tmp_path)
     assert other.depth_scale == 1e-4 and other.meta["scene"] == "hull_section"
+    # the path to the capture: written, read back by both readers, ending at the capture
+    path = hull_capture.joint_path_to_capture
+    assert path is not None and len(path) >= 2
+    np.testing.assert_array_equal(back.joint_path_to_capture, path)
+    np.testing.assert_array_equal(other.joint_path_to_capture, path)
+    np.testing.assert_array_equal(other.joint_path_to_capture[-1], other.joint_positions)
 
 
 def test_truth_agrees_with_the_image(hull_capture) -> None:  # type: ignore[no-untyped-def]
