@@ -16,10 +16,18 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
 
 from backend.core.errors import InvalidInputError
 from backend.hardware import CameraIntrinsics
+from backend.robot import UR10E
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CAPTURE_FILES = ("rgb.png", "depth.png", "camera.json")
@@ -27,6 +35,12 @@ CAPTURE_FILES = ("rgb.png", "depth.png", "camera.json")
 
 class CaptureError(InvalidInputError):
     """A capture is malformed; ``field`` names the file or key that is wrong."""
+
+
+PATH_RANGE_TOL = 1e-9
+"""How far [rad] a row of ``joint_path_to_capture`` may lie outside the joint ranges."""
+PATH_END_TOL = 1e-9
+"""How far [rad] the path's last row may differ from ``joint_positions``."""
 
 
 Matrix4 = list[list[float]]
@@ -46,6 +60,12 @@ class CameraFile(BaseModel):
     joint_positions: list[float] | None = None
     scene: str | None = None
     station: int | None = None
+    joint_path_to_capture: list[list[float]] | None = Field(
+        None,
+        description="Configurations [rad] the robot moved through, in order, to reach the "
+        "capture configuration (a joint-space polyline, the last row is joint_positions); "
+        "the volume the robot swept along it is known to be free.",
+    )
 
     @field_validator("K")
     @classmethod
@@ -81,6 +101,36 @@ class CameraFile(BaseModel):
             raise ValueError("must be 6 finite joint angles [rad]")
         return q
 
+    @field_validator("joint_path_to_capture")
+    @classmethod
+    def _check_path(
+        cls, path: list[list[float]] | None, info: ValidationInfo
+    ) -> list[list[float]] | None:
+        if path is None:
+            return path
+        rows = np.asarray(path, dtype=float) if all(len(r) == 6 for r in path) else None
+        if rows is None or rows.ndim != 2 or rows.shape[0] < 1:
+            raise ValueError("must be a list of one or more rows of 6 joint angles [rad]")
+        if not np.all(np.isfinite(rows)):
+            raise ValueError("must hold finite joint angles [rad]")
+        lo, hi = UR10E.q_min - PATH_RANGE_TOL, UR10E.q_max + PATH_RANGE_TOL
+        bad = np.argwhere((rows < lo) | (rows > hi))
+        if len(bad):
+            i, j = (int(v) for v in bad[0])
+            raise ValueError(
+                f"row {i}: {UR10E.joint_names[j]} = {rows[i, j]:.6g} rad lies outside its range "
+                f"[{UR10E.q_min[j]:.6g}, {UR10E.q_max[j]:.6g}] rad"
+            )
+        q = info.data.get("joint_positions")
+        if q is None:
+            raise ValueError("needs joint_positions (its last row is the capture configuration)")
+        if np.abs(rows[-1] - np.asarray(q)).max() > PATH_END_TOL:
+            raise ValueError(
+                f"last row {np.round(rows[-1], 6).tolist()} must equal joint_positions "
+                f"{np.round(q, 6).tolist()} (to {PATH_END_TOL:g} rad)"
+            )
+        return path
+
 
 @dataclass(frozen=True)
 class Capture:
@@ -95,6 +145,9 @@ class Capture:
         T_base_flange: (4, 4) flange pose at capture, if known.
         joint_positions: (6,) robot configuration at capture [rad], if known.
         meta: The remaining ``camera.json`` keys (scene, station, ...).
+        joint_path_to_capture: (M, 6) configurations [rad] the robot moved through, in
+            order, to reach ``joint_positions`` (the last row); the volume it swept along
+            this joint-space polyline is known to be free. None if not given.
     """
 
     rgb: NDArray[np.uint8]
@@ -105,6 +158,7 @@ class Capture:
     T_base_flange: NDArray[np.float64] | None
     joint_positions: NDArray[np.float64] | None
     meta: dict[str, Any]
+    joint_path_to_capture: NDArray[np.float64] | None = None
 
 
 def _decode_png(data: bytes, field: str) -> NDArray[Any]:
@@ -183,6 +237,7 @@ def parse_capture(
             "T_base_camera",
             "T_base_flange",
             "joint_positions",
+            "joint_path_to_capture",
         }
     )
     return Capture(
@@ -194,6 +249,11 @@ def parse_capture(
         T_base_flange=None if cam.T_base_flange is None else np.asarray(cam.T_base_flange),
         joint_positions=None if cam.joint_positions is None else np.asarray(cam.joint_positions),
         meta=extra,
+        joint_path_to_capture=(
+            None
+            if cam.joint_path_to_capture is None
+            else np.asarray(cam.joint_path_to_capture, dtype=np.float64).reshape(-1, 6)
+        ),
     )
 
 

@@ -101,3 +101,64 @@ def test_load_capture_missing_file(tmp_path: Path) -> None:
         load_capture(tmp_path)
     (tmp_path / "depth.png").write_bytes(files["depth_png"])
     assert load_capture(tmp_path).intrinsics.width == 64
+
+
+def _with_camera(**keys: object) -> dict[str, bytes]:
+    files = make_capture_files()
+    cam = json.loads(files["camera_json"])
+    cam.update(keys)
+    files["camera_json"] = json.dumps(cam).encode()
+    return files
+
+
+Q_CAP = [0.3, -1.2, 1.4, -0.8, 1.1, 0.4]
+HOME = [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]
+
+
+def test_joint_path_to_capture_is_read_as_an_array() -> None:
+    path = [HOME, [0.1, -1.4, 0.7, -1.2, 0.6, 0.2], Q_CAP]
+    cap = parse_capture(**_with_camera(joint_positions=Q_CAP, joint_path_to_capture=path))
+    assert cap.joint_path_to_capture is not None
+    assert cap.joint_path_to_capture.shape == (3, 6)
+    assert cap.joint_path_to_capture.dtype == np.float64
+    np.testing.assert_array_equal(cap.joint_path_to_capture, path)
+    assert "joint_path_to_capture" not in cap.meta
+    # a single row: the robot was already there; absent: unknown
+    one = parse_capture(**_with_camera(joint_positions=Q_CAP, joint_path_to_capture=[Q_CAP]))
+    assert one.joint_path_to_capture is not None and one.joint_path_to_capture.shape == (1, 6)
+    assert parse_capture(**make_capture_files()).joint_path_to_capture is None
+
+
+@pytest.mark.parametrize(
+    ("path", "message"),
+    [
+        ([], "one or more rows of 6 joint angles"),
+        ([[0.0] * 5, Q_CAP], "one or more rows of 6 joint angles"),
+        ([HOME, [float("nan")] * 6, Q_CAP], "finite joint angles"),
+        ([[0.0, 0.0, 3.2, 0.0, 0.0, 0.0], Q_CAP], r"row 0: elbow_joint = 3\.2 rad lies outside"),
+        ([HOME, [0.0, 0.0, 0.0, 0.0, -6.3, 0.0], Q_CAP], r"row 1: wrist_2_joint = -6\.3 rad"),
+        ([HOME, [q + 1e-6 for q in Q_CAP]], "last row .* must equal joint_positions"),
+    ],
+)
+def test_bad_joint_path_to_capture_names_the_problem(path: list, message: str) -> None:  # type: ignore[type-arg]
+    files = _with_camera(joint_positions=Q_CAP, joint_path_to_capture=path)
+    with pytest.raises(CaptureError, match=message) as e:
+        parse_capture(**files)
+    assert e.value.field == "camera.json.joint_path_to_capture"
+
+
+def test_joint_path_to_capture_needs_joint_positions() -> None:
+    files = make_capture_files()
+    cam = json.loads(files["camera_json"])
+    del cam["joint_positions"]
+    cam["joint_path_to_capture"] = [HOME]
+    files["camera_json"] = json.dumps(cam).encode()
+    with pytest.raises(CaptureError, match="needs joint_positions"):
+        parse_capture(**files)
+
+
+def test_joint_path_end_within_tolerance_is_accepted() -> None:
+    end = [q + 5e-10 for q in Q_CAP]
+    edge = [0.0, 0.0, np.pi, 0.0, 0.0, 2 * np.pi]  # the ranges' edges are inside
+    cap = parse_capture(**_with_camera(joint_positions=Q_CAP, joint_path_to_capture=[edge, end]))
+    assert cap.joint_path_to_capture is not None
