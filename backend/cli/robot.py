@@ -18,8 +18,12 @@ def export(
         str, typer.Option("--tool", help="Tool: cw_probe, tap_tester or a calibration YAML path.")
     ] = "cw_probe",
 ) -> None:
-    """Write ur10e.urdf, ur10e.xml (MJCF) and the tool calibration YAML into OUT."""
-    from backend.robot import RobotError, load_tool_calibration, mjcf_string, urdf_string
+    """Write ur10e.urdf, ur10e.xml (MJCF) and the tool calibration YAML into OUT.
+
+    Prints the files written, then the joint ranges both models carry.
+    """
+    from backend.robot import UR10E, RobotError, load_tool_calibration, mjcf_string, urdf_string
+    from backend.robot.description import JOINT_RANGES_SOURCE
 
     try:
         cal = load_tool_calibration(tool)
@@ -38,3 +42,6 @@ def export(
         shutil.copyfile(cal.source, yaml_out)
     for path in (*files, yaml_out):
         typer.echo(str(path))
+    typer.echo(f"joint ranges ({JOINT_RANGES_SOURCE}):")
+    for line in UR10E.joint_ranges_text():
+        typer.echo(f"  {line}")

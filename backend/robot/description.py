@@ -92,6 +92,18 @@ class RobotDescription:
         object.__setattr__(self, "com_dh", _ro(self.com_dh))
         object.__setattr__(self, "radii", _ro(self.radii))
 
+    def joint_ranges_text(self) -> list[str]:
+        """One line per joint: ``"elbow_joint: [-3.14159, 3.14159] rad (±180°)"``."""
+        out = []
+        for name, lo, hi in zip(self.joint_names, self.q_min, self.q_max, strict=True):
+            deg = (
+                f"±{np.degrees(hi):.0f}°"
+                if lo == -hi
+                else f"{np.degrees(lo):.0f}° to {np.degrees(hi):.0f}°"
+            )
+            out.append(f"{name}: [{lo:.6g}, {hi:.6g}] rad ({deg})")
+        return out
+
     @property
     def reach(self) -> float:
         """Distance [m] from the shoulder axis to the wrist centre, fully stretched."""
@@ -184,6 +196,18 @@ UR10E = RobotDescription(
 )
 """Universal Robots UR10e (published DH, masses and centres of mass; joint ranges as UR's
 ur_description gives them: elbow [-π, π], the other five joints [-2π, 2π])."""
+
+JOINT_RANGES_SOURCE = "ur_description config/ur10e/joint_limits.yaml"
+"""Where :data:`UR10E`'s joint ranges come from."""
+
+
+def joint_ranges_comment(robot: RobotDescription) -> str:
+    """An XML comment (ASCII) stating the joint ranges [rad] and where they come from."""
+    r = ", ".join(
+        f"{n} [{lo:.6g}, {hi:.6g}]"
+        for n, lo, hi in zip(robot.joint_names, robot.q_min, robot.q_max, strict=True)
+    )
+    return f"  <!-- joint ranges [rad] ({JOINT_RANGES_SOURCE}): {r} -->"
 
 
 class Capsule(NamedTuple):

@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from backend.core.transforms import quat_wxyz_from_matrix
 
-from .description import UR10E, RobotDescription, collision_capsules
+from .description import UR10E, RobotDescription, collision_capsules, joint_ranges_comment
 from .tool import ToolCalibration, load_tool_calibration
 
 F64 = NDArray[np.float64]
@@ -108,6 +108,7 @@ def mjcf_string(
     caps = collision_capsules(robot)
     L: list[str] = [
         f'<mujoco model="{name}">',
+        joint_ranges_comment(robot),
         '  <compiler angle="radian" autolimits="true"/>',
         f'  <option timestep="{_f(CONTROL_TIMESTEP)}" integrator="implicitfast"/>',
         "  <default>",

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from backend.core.transforms import matrix_to_rpy
 
-from .description import UR10E, Capsule, RobotDescription, collision_capsules
+from .description import UR10E, Capsule, RobotDescription, collision_capsules, joint_ranges_comment
 from .tool import ToolBox, ToolCalibration, load_tool_calibration
 
 F64 = NDArray[np.float64]
@@ -100,6 +100,7 @@ def urdf_string(
     cal = tool if isinstance(tool, ToolCalibration) else load_tool_calibration(tool)
     caps = collision_capsules(robot)
     L: list[str] = [f"<robot name={quoteattr(robot.name)}>"]
+    L.append(joint_ranges_comment(robot))
     L.append('  <material name="arm"><color rgba="0.75 0.78 0.82 1"/></material>')
     L.append('  <material name="joint"><color rgba="0.2 0.45 0.7 1"/></material>')
 

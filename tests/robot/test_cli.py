@@ -35,6 +35,15 @@ def test_export_writes_loadable_files(tmp_path: Path, tool: str) -> None:
 
     m = mujoco.MjModel.from_xml_path(str(mjcf))
     assert m.site("tcp").id >= 0 and m.geom("probe_face").id >= 0
+    # both models and the command's output carry UR's joint ranges: elbow ±π, the rest ±2π
+    np.testing.assert_allclose(
+        model.upperPositionLimit, [2 * np.pi] * 2 + [np.pi] + [2 * np.pi] * 3
+    )
+    np.testing.assert_allclose(m.joint("elbow_joint").range, [-np.pi, np.pi])
+    np.testing.assert_allclose(m.joint("wrist_3_joint").range, [-2 * np.pi, 2 * np.pi])
+    assert "elbow_joint: [-3.14159, 3.14159] rad (±180°)" in result.output
+    assert "shoulder_pan_joint: [-6.28319, 6.28319] rad (±360°)" in result.output
+    assert "joint_limits.yaml" in urdf.read_text() and "joint_limits.yaml" in mjcf.read_text()
 
 
 def test_export_rejects_unknown_tool(tmp_path: Path) -> None:
