@@ -1,0 +1,532 @@
+"""Judge a plan document against the true scene: what an executor would run, checked exactly.
+
+:func:`audit_plan` reads only the ``plan.json`` dict (versions 1 and 2,
+docs/plan-format.md), turns it into the motions an executor runs (:func:`motions`), and
+measures them with an exact checker (``sim.truth.TruthChecker``) and the region's ground
+truth (:class:`sim.plan_audit.RegionTruth`):
+
+* coverage: the share of the reachable true surface points within half the probe
+  aperture of the contact path (the polyline through consecutive waypoints executed in
+  contact);
+* collisions (clearance ≤ 0 or self-contact) of every motion, sampled so that no joint
+  moves more than ``resolution_rad`` between checked states: the raster (every waypoint
+  and every in-contact step, the tool's patch at the interpolated tcp), each transfer
+  (lift along tool z with the patch at the waypoint left, the joint path with no patch,
+  the descent along tool z with the patch at the waypoint reached) and the approach
+  (the joint path from the capture configuration, then the descent);
+* configurations outside the joint ranges (capture, approach, joint path, transfers);
+* whether an approach exists (the straight joint line from the capture configuration to
+  the standoff configuration, and the descent, clear by the plan's margin, or the plan's
+  own approach exactly free) and whether the plan has one;
+* inconsistencies: a motion that does not start where the previous one ended.
+
+Definitions in docs/planning-suite.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from backend.core.transforms import make_T
+from backend.robot import UR10E, RobotDescription, fk, ik_tcp, load_tool_calibration
+
+from .plan_audit import ExactChecker, RegionTruth
+
+F64 = NDArray[np.float64]
+Bool = NDArray[np.bool_]
+V1_LIFT_GAP_M = 0.03
+"""Version-1 executors slide between segments closer than this, else lift (ScanConfig)."""
+V1_STANDOFF_M = 0.02
+"""Version-1 executors lift this far along tool z for a transfer [m] (ScanConfig)."""
+MATCH_RAD = 1e-3
+"""Joint distance [rad] above which a motion does not start where the previous ended."""
+
+
+@dataclass(frozen=True)
+class Transfer:
+    """A lift–move–descend between waypoints ``before − 1`` and ``before``.
+
+    Attributes:
+        before: Index of the waypoint it leads to.
+        standoff_m: Lift height along tool z [m].
+        path: (P, 6) joint path from above ``before − 1`` to above ``before``, or None
+            (version 1: the executor's joint move between the two standoff
+            configurations, computed here).
+        kind: ``line`` / ``reconfiguration`` (version 2) or ``segment`` (version 1).
+    """
+
+    before: int
+    standoff_m: float
+    path: F64 | None
+    kind: str
+
+
+@dataclass(frozen=True)
+class Motions:
+    """What an executor runs for a plan.
+
+    Attributes:
+        version: Plan format version.
+        joint_path: (K, 6) configuration per waypoint [rad].
+        tool_poses: (K, 4, 4) T_base_tcp per waypoint.
+        contact: (K − 1,) True where step k → k + 1 is slid in contact.
+        transfers: The transfers, in order.
+        approach: (A, 6) joint path from the capture configuration to the standoff
+            configuration, or None.
+        approach_standoff_m: The approach's descent length along tool z [m].
+        capture_q: (6,) the capture configuration [rad].
+        margin_m: The plan's collision margin [m].
+        standoff_m: The plan's standoff option [m].
+    """
+
+    version: int
+    joint_path: F64
+    tool_poses: F64
+    contact: Bool
+    transfers: tuple[Transfer, ...]
+    approach: F64 | None
+    approach_standoff_m: float
+    capture_q: F64
+    margin_m: float
+    standoff_m: float
+
+
+def motions(doc: dict[str, Any], capture_q: F64 | None = None) -> Motions:
+    """The executor's motions of a ``plan.json`` document (version 1 or 2).
+
+    Version 1 has no ``transfers``: between segments the executor slides when the next
+    start is within :data:`V1_LIFT_GAP_M`, else lifts by :data:`V1_STANDOFF_M` and moves
+    in joint space to the standoff configuration above the next start; its approach ends
+    at ``joint_path[0]`` with the standoff configuration just before (the descent).
+
+    Args:
+        doc: The plan document.
+        capture_q: The capture configuration when the document does not name it
+            (version 1).
+    """
+    version = int(doc.get("version", 1))
+    Q = np.asarray(doc["joint_path"], dtype=np.float64).reshape(-1, 6)
+    T = np.asarray(doc["tool_poses"], dtype=np.float64).reshape(-1, 4, 4)
+    opts, meta = doc.get("options", {}), doc.get("meta", {})
+    cq = meta.get("capture_joint_positions")
+    if cq is None:
+        cq = capture_q
+    if cq is None:
+        raise ValueError("the plan names no capture configuration and none was given")
+    standoff = float(opts.get("standoff_m", 0.05))
+    contact = np.ones(max(len(Q) - 1, 0), dtype=bool)
+    transfers: list[Transfer] = []
+    if version >= 2:
+        for t in doc.get("transfers") or []:
+            k = int(t["before"])
+            contact[k - 1] = False
+            path = np.asarray(t["path"], dtype=np.float64).reshape(-1, 6)
+            transfers.append(Transfer(k, float(t["standoff_m"]), path, str(t.get("kind", ""))))
+    else:
+        seg = np.array([w["segment"] for w in doc["waypoints"]])
+        for k in (np.nonzero(np.diff(seg) != 0)[0] + 1).tolist():
+            if np.linalg.norm(T[k, :3, 3] - T[k - 1, :3, 3]) > V1_LIFT_GAP_M:
+                contact[k - 1] = False
+                transfers.append(Transfer(k, V1_STANDOFF_M, None, "segment"))
+    ap = doc.get("approach")
+    A = None
+    approach_standoff = standoff
+    if ap is not None:
+        A = np.asarray(ap["path"], dtype=np.float64).reshape(-1, 6)
+        approach_standoff = float(ap.get("standoff_m", standoff))
+        if version < 2 and len(A) >= 2 and np.abs(A[-1] - Q[0]).max() < MATCH_RAD:
+            A = A[:-1]  # version 1 ends in contact; its last leg is the descent
+    return Motions(
+        version,
+        Q,
+        T,
+        contact,
+        tuple(sorted(transfers, key=lambda t: t.before)),
+        A,
+        approach_standoff,
+        np.asarray(cq, dtype=np.float64),
+        float(opts.get("margin_m", 0.01)),
+        standoff,
+    )
+
+
+def interpolate(path: F64, resolution_rad: float) -> tuple[F64, NDArray[np.int64]]:
+    """States (S, 6) along a joint polyline (P, 6), no joint moving more than
+    ``resolution_rad`` between neighbours, both ends of every segment included; and the
+    segment (S,) of each state (P = 1: the single state, segment 0)."""
+    Q = np.asarray(path, dtype=np.float64).reshape(-1, 6)
+    if len(Q) == 1:
+        return Q.copy(), np.zeros(1, dtype=np.int64)
+    n = np.maximum(np.ceil(np.abs(np.diff(Q, axis=0)).max(axis=1) / resolution_rad), 1).astype(
+        np.int64
+    )
+    seg = np.repeat(np.arange(len(n)), n + 1)
+    t = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in n])
+    return Q[seg] + t[:, None] * (Q[seg + 1] - Q[seg]), seg
+
+
+def tool_line(
+    q0: F64,
+    T_from: F64,
+    distance_m: float,
+    *,
+    tool: str = "cw_probe",
+    robot: RobotDescription = UR10E,
+    step_m: float = 0.001,
+) -> tuple[F64, bool]:
+    """Configurations of a straight tcp move along tool z, as a Cartesian executor runs it.
+
+    The tcp moves from ``T_from`` by ``distance_m`` along its own z (negative: back,
+    a lift), orientation fixed; IK every ``step_m`` on the branch nearest ``q0``, each
+    joint unwrapped continuously from ``q0``.
+
+    Returns:
+        ``(states (n, 6), ok)``: ok is False when the branch leaves the workspace or
+        jumps (a step above 0.05 rad at 1 mm: a singularity) on the way.
+    """
+    cal = load_tool_calibration(tool)
+    n = max(2, int(np.ceil(abs(distance_m) / step_m)) + 1)
+    s = np.linspace(0.0, float(distance_m), n)
+    T = np.repeat(T_from[None], n, axis=0)
+    T[:, :3, 3] = T_from[:3, 3] + s[:, None] * T_from[:3, 2]
+    ik = ik_tcp(T, cal, robot=robot)
+    d0 = np.abs(((ik.q[0] - q0 + np.pi) % (2 * np.pi)) - np.pi).max(axis=1)
+    d0 = np.where(np.isfinite(d0), d0, np.inf)
+    b = int(np.argmin(d0))
+    Qb = ik.q[:, b]
+    if not np.all(np.isfinite(Qb)):
+        good = np.all(np.isfinite(Qb), axis=1)
+        last = int(np.argmin(good)) if not good.all() else n
+        return _unwrap(q0, Qb[: max(last, 1)]), False
+    out = _unwrap(q0, Qb)
+    jump = np.abs(np.diff(np.vstack([q0, out]), axis=0)).max()
+    return out, bool(jump <= 0.05)
+
+
+def _unwrap(q0: F64, Q: F64) -> F64:
+    return np.asarray(np.unwrap(np.vstack([q0, Q]), axis=0)[1:])
+
+
+def _decimate(Q: F64, resolution_rad: float) -> F64:
+    """A subsequence of dense states (first and last kept) with no joint moving more than
+    ``resolution_rad`` between kept neighbours (the dense states are ≤ that apart)."""
+    keep = [0]
+    for i in range(1, len(Q)):
+        if np.abs(Q[i] - Q[keep[-1]]).max() > resolution_rad:
+            keep.append(i - 1 if i - 1 > keep[-1] else i)
+    if keep[-1] != len(Q) - 1:
+        keep.append(len(Q) - 1)
+    return Q[keep]
+
+
+def tcp_positions(Q: F64, tool: str = "cw_probe", robot: RobotDescription = UR10E) -> F64:
+    """(N, 3) tcp positions of configurations (N, 6) [m, base frame]."""
+    cal = load_tool_calibration(tool)
+    return np.asarray((fk(Q, robot) @ cal.T_flange_tcp)[:, :3, 3])
+
+
+@dataclass
+class _Batch:
+    """Configurations to check, each tagged with the motion it belongs to."""
+
+    q: list[F64] = field(default_factory=list)
+    patch: list[F64 | None] = field(default_factory=list)
+    motion: list[NDArray[np.int64]] = field(default_factory=list)
+
+    def add(self, Q: F64, motion: int | NDArray[np.int64], patch: F64 | None) -> None:
+        """States (N, 6) of ``motion`` (one id, or (N,) ids) with patch centres (3,) or
+        (N, 3), or None."""
+        q = np.asarray(Q, dtype=np.float64).reshape(-1, 6)
+        self.q.append(q)
+        self.patch.append(None if patch is None else np.broadcast_to(patch, (len(q), 3)))
+        self.motion.append(np.broadcast_to(np.asarray(motion, dtype=np.int64), (len(q),)))
+
+    @property
+    def size(self) -> int:
+        return int(sum(len(q) for q in self.q))
+
+    def run(self, checker: ExactChecker, n_motions: int, margin_m: float) -> Bool:
+        """(n_motions,) True where a state of the motion collides (margin ``margin_m``)."""
+        hit = np.zeros(n_motions, dtype=bool)
+        for patched in (False, True):
+            idx = [i for i, p in enumerate(self.patch) if (p is not None) == patched]
+            if not idx:
+                continue
+            Q = np.concatenate([self.q[i] for i in idx])
+            M = np.concatenate([self.motion[i] for i in idx])
+            P = (
+                np.concatenate([p for i in idx if (p := self.patch[i]) is not None])
+                if patched
+                else None
+            )
+            c = checker.collides(Q, margin_m=margin_m, patch_centers=P, self_margin_m=0.0)
+            np.logical_or.at(hit, M[c], True)
+        return hit
+
+
+def coverage(truth: RegionTruth, mv: Motions, radius_m: float) -> Bool:
+    """(M,) True where a truth point lies within ``radius_m`` of the contact path."""
+    P = mv.tool_poses[:, :3, 3]
+    if len(P) == 0:
+        return np.zeros(truth.n_points, dtype=bool)
+    a_l, b_l = [P], [P]  # every waypoint (a lone one is its own path)
+    k = np.nonzero(mv.contact)[0]
+    a_l.append(P[k])
+    b_l.append(P[k + 1])
+    A, B = np.concatenate(a_l), np.concatenate(b_l)
+    # split long steps so a point's candidate segments are found by midpoint radius
+    L = np.linalg.norm(B - A, axis=1)
+    parts = np.maximum(np.ceil(L / 0.01), 1).astype(np.int64)
+    i = np.repeat(np.arange(len(A)), parts)
+    j = np.concatenate([np.arange(p) for p in parts])
+    t0, t1 = (j / parts[i])[:, None], ((j + 1) / parts[i])[:, None]
+    A2, B2 = A[i] + t0 * (B[i] - A[i]), A[i] + t1 * (B[i] - A[i])
+    tree = cKDTree(0.5 * (A2 + B2))
+    pairs = tree.query_ball_point(truth.points, radius_m + 0.0051)
+    out = np.zeros(truth.n_points, dtype=bool)
+    rows = np.repeat(np.arange(truth.n_points), [len(p) for p in pairs])
+    if rows.size == 0:
+        return out
+    cols = np.concatenate([np.asarray(p, dtype=np.int64) for p in pairs])
+    x, a, b = truth.points[rows], A2[cols], B2[cols]
+    ab = b - a
+    t = np.clip(
+        np.einsum("ij,ij->i", x - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0, 1
+    )
+    d = np.linalg.norm(x - a - t[:, None] * ab, axis=1)
+    np.logical_or.at(out, rows[d <= radius_m], True)
+    return out
+
+
+@dataclass(frozen=True)
+class PlanAudit:
+    """A plan measured against the true scene (see the module docstring).
+
+    Attributes:
+        coverage: Share of the reachable true surface points covered (NaN: none reachable).
+        n_reachable: Reachable truth points.
+        n_covered: Those within half the aperture of the contact path.
+        region_covered: Share of all the region's truth points covered.
+        collisions: Colliding motions per kind: ``raster`` (in-contact steps, and
+            waypoints on no step), ``transfer``, ``approach``.
+        n_motions: Motions per kind (same keys).
+        out_of_range: Configurations of the document outside the joint ranges.
+        n_configurations: Configurations the document holds.
+        approach_found: The plan has an approach.
+        approach_exists: An approach exists (see the module docstring).
+        approach_free: The plan's approach is exactly free (False without one).
+        inconsistent: Motions that do not start where the previous one ended
+            (``transfer_start``, ``transfer_end``, ``approach_start``, ``approach_end``) and
+            Cartesian legs the IK cannot follow (``tool_line``).
+        plan_time_s: ``timings_ms.total`` [s].
+        n_checked: States checked exactly.
+    """
+
+    coverage: float
+    n_reachable: int
+    n_covered: int
+    region_covered: float
+    collisions: dict[str, int]
+    n_motions: dict[str, int]
+    out_of_range: int
+    n_configurations: int
+    approach_found: bool
+    approach_exists: bool
+    approach_free: bool
+    inconsistent: dict[str, int]
+    plan_time_s: float
+    n_checked: int
+
+    @property
+    def n_collisions(self) -> int:
+        return int(sum(self.collisions.values()))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "coverage": None if np.isnan(self.coverage) else round(self.coverage, 5),
+            "n_reachable": self.n_reachable,
+            "n_covered": self.n_covered,
+            "region_covered": round(self.region_covered, 5),
+            "collisions": dict(self.collisions),
+            "n_motions": dict(self.n_motions),
+            "out_of_range": self.out_of_range,
+            "n_configurations": self.n_configurations,
+            "approach_found": self.approach_found,
+            "approach_exists": self.approach_exists,
+            "approach_free": self.approach_free,
+            "inconsistent": dict(self.inconsistent),
+            "plan_time_s": round(self.plan_time_s, 4),
+            "n_checked": self.n_checked,
+        }
+
+
+def _pose_matches(T_a: F64, T_b: F64) -> bool:
+    return bool(
+        np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) < 1e-4
+        and np.abs(T_a[:3, :3] - T_b[:3, :3]).max() < 1e-4
+    )
+
+
+def audit_plan(
+    doc: dict[str, Any],
+    truth: RegionTruth,
+    checker: ExactChecker,
+    *,
+    capture_q: F64 | None = None,
+    tool: str = "cw_probe",
+    robot: RobotDescription = UR10E,
+    resolution_rad: float = 0.01,
+) -> PlanAudit:
+    """Measure a plan document against the case's ground truth (see the module docstring).
+
+    Args:
+        doc: The ``plan.json`` document.
+        truth: The region's ground truth (its margin must be the plan's).
+        checker: Exact checker of the station's true scene.
+        capture_q: The capture configuration, for documents that do not name it.
+        tool: Tool calibration name.
+        robot: Arm description (joint ranges).
+        resolution_rad: Largest joint step between checked states [rad].
+
+    Raises:
+        ValueError: If the truth was computed for another margin than the plan's.
+    """
+    mv = motions(doc, capture_q)
+    if abs(mv.margin_m - truth.margin_m) > 1e-12:
+        raise ValueError(
+            f"the truth's reach was computed for margin {truth.margin_m} m, the plan uses "
+            f"{mv.margin_m} m"
+        )
+    cal = load_tool_calibration(tool)
+    res = float(resolution_rad)
+    Q, T = mv.joint_path, mv.tool_poses
+    K = len(Q)
+    P = T[:, :3, 3]
+    inc = dict.fromkeys(
+        ("transfer_start", "transfer_end", "approach_start", "approach_end", "tool_line"), 0
+    )
+    exact, strict = _Batch(), _Batch()
+    # raster: motions 0..K-1 the waypoints, K..K+S-1 the in-contact steps
+    steps = np.nonzero(mv.contact)[0]
+    S = len(steps)
+    exact.add(Q, np.arange(K), P)
+    if S:
+        n = np.maximum(np.ceil(np.abs(Q[steps + 1] - Q[steps]).max(axis=1) / res), 1)
+        n = n.astype(np.int64)
+        rep = np.repeat(np.arange(S), n - 1)
+        if rep.size:
+            j = np.concatenate([np.arange(1, m) for m in n])
+            t = (j / n[rep])[:, None]
+            X = Q[steps[rep]] + t * (Q[steps[rep] + 1] - Q[steps[rep]])
+            exact.add(X, K + rep, tcp_positions(X, tool, robot))
+    base = K + S
+    for i, tr in enumerate(mv.transfers):
+        k, m_id = tr.before, base + i
+        lift, ok1 = tool_line(Q[k - 1], T[k - 1], -tr.standoff_m, tool=tool, robot=robot)
+        exact.add(_decimate(lift, res), m_id, P[k - 1])
+        path = tr.path
+        if path is None:  # version 1: the executor's joint move to the next standoff
+            above, _ = tool_line(Q[k], T[k], -tr.standoff_m, tool=tool, robot=robot)
+            path = np.vstack([lift[-1], above[-1]])
+        elif np.abs(path[0] - lift[-1]).max() > MATCH_RAD:
+            inc["transfer_start"] += 1
+            path = np.vstack([lift[-1], path])
+        exact.add(interpolate(path, res)[0], m_id, None)
+        T_top = fk(path[-1], robot)[0] @ cal.T_flange_tcp
+        T_goal = T[k] @ make_T(np.eye(3), [0.0, 0.0, -tr.standoff_m])
+        down, ok2 = tool_line(path[-1], T_top, tr.standoff_m, tool=tool, robot=robot)
+        if not _pose_matches(T_top, T_goal) or np.abs(down[-1] - Q[k]).max() > MATCH_RAD:
+            inc["transfer_end"] += 1
+        inc["tool_line"] += int(not ok1) + int(not ok2)
+        exact.add(_decimate(down, res), m_id, P[k])
+    a_id = base + len(mv.transfers)
+    n_all = a_id + 1
+    sd = mv.approach_standoff_m
+    A = mv.approach
+    if A is not None:
+        if np.abs(A[0] - mv.capture_q).max() > MATCH_RAD:
+            inc["approach_start"] += 1
+            A = np.vstack([mv.capture_q, A])
+        exact.add(interpolate(A, res)[0], a_id, None)
+        T_top = fk(A[-1], robot)[0] @ cal.T_flange_tcp
+        down, ok = tool_line(A[-1], T_top, sd, tool=tool, robot=robot)
+        T_goal = T[0] @ make_T(np.eye(3), [0.0, 0.0, -sd])
+        if not _pose_matches(T_top, T_goal) or np.abs(down[-1] - Q[0]).max() > MATCH_RAD:
+            inc["approach_end"] += 1
+        inc["tool_line"] += int(not ok)
+        exact.add(_decimate(down, res), a_id, P[0])
+        q_stand = A[-1]
+    else:
+        up, ok = tool_line(Q[0], T[0], -sd, tool=tool, robot=robot)
+        q_stand = up[-1]
+    # does an approach exist? the straight line, then the descent, clear by the margin
+    line = interpolate(np.vstack([mv.capture_q, q_stand]), res)[0]
+    strict.add(line, 0, None)
+    T_top = fk(q_stand, robot)[0] @ cal.T_flange_tcp
+    down, ok_line = tool_line(q_stand, T_top, sd, tool=tool, robot=robot)
+    strict.add(_decimate(down, res), 0, P[0])
+    hit = exact.run(checker, n_all, 0.0)
+    line_hit = bool(strict.run(checker, 1, mv.margin_m)[0]) or not ok_line
+    on_step = np.zeros(K, dtype=bool)
+    on_step[steps] = True
+    on_step[steps + 1] = True
+    step_hit = hit[K:base] | hit[steps] | hit[steps + 1]
+    raster_hit = int(step_hit.sum() + (hit[:K] & ~on_step).sum())
+    approach_free = A is not None and not hit[a_id]
+    # joint ranges of every configuration the document holds
+    ap = doc.get("approach")
+    confs = [mv.capture_q[None], Q]
+    if ap is not None:
+        confs.append(np.asarray(ap["path"], dtype=np.float64).reshape(-1, 6))
+    confs += [t.path for t in mv.transfers if t.path is not None]
+    C = np.concatenate(confs)
+    lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
+    out = np.any((lo > C) | (hi < C), axis=1)
+    cov = coverage(truth, mv, 0.5 * float(np.min(cal.probe_face_size)))
+    n_reach = int(truth.reachable.sum())
+    n_cov = int((cov & truth.reachable).sum())
+    return PlanAudit(
+        coverage=n_cov / n_reach if n_reach else float("nan"),
+        n_reachable=n_reach,
+        n_covered=n_cov,
+        region_covered=float(cov.mean()) if truth.n_points else 0.0,
+        collisions={
+            "raster": raster_hit,
+            "transfer": int(hit[base:a_id].sum()),
+            "approach": int(approach_free is False and A is not None),
+        },
+        n_motions={
+            "raster": int(S + (~on_step).sum()),
+            "transfer": len(mv.transfers),
+            "approach": int(A is not None),
+        },
+        out_of_range=int(out.sum()),
+        n_configurations=len(C),
+        approach_found=A is not None,
+        approach_exists=approach_free or not line_hit,
+        approach_free=bool(approach_free),
+        inconsistent=inc,
+        plan_time_s=float(doc.get("timings_ms", {}).get("total", float("nan"))) / 1e3,
+        n_checked=exact.size + strict.size,
+    )
+
+
+__all__ = [
+    "MATCH_RAD",
+    "V1_LIFT_GAP_M",
+    "V1_STANDOFF_M",
+    "Motions",
+    "PlanAudit",
+    "Transfer",
+    "audit_plan",
+    "coverage",
+    "interpolate",
+    "motions",
+    "tcp_positions",
+    "tool_line",
+]
