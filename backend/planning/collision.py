@@ -44,7 +44,9 @@ from .geometry import (
     build_sphere_model,
     frame_poses,
     frames_fast,
+    point_segment_distance,
     points_in_frame,
+    segment_distance,
 )
 
 F64 = NDArray[np.float64]
@@ -774,37 +776,3 @@ def fcl_mesh(vertices: ArrayLike, triangles: ArrayLike) -> Any:
     m.addSubModel(V, F)
     m.endModel()
     return fcl.CollisionObject(m, fcl.Transform())
-
-
-def point_segment_distance(p: F64, a: F64, b: F64) -> F64:
-    """Distances (N,) from points p (N, 3) to segments a–b (N, 3)."""
-    ab = b - a
-    t = np.clip(
-        np.einsum("ni,ni->n", p - a, ab) / np.maximum(np.einsum("ni,ni->n", ab, ab), 1e-18), 0, 1
-    )
-    return np.asarray(np.linalg.norm(p - (a + t[:, None] * ab), axis=1))
-
-
-def segment_distance(p0: F64, p1: F64, q0: F64, q1: F64) -> F64:
-    """Smallest distances (N,) between segments p0–p1 and q0–q1 (each (N, 3)).
-
-    Closest points of the two lines clamped to the segments (Ericson, Real-Time
-    Collision Detection, 5.1.9), vectorised.
-    """
-    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a = np.einsum("ni,ni->n", d1, d1)
-    e = np.einsum("ni,ni->n", d2, d2)
-    f = np.einsum("ni,ni->n", d2, r)
-    c = np.einsum("ni,ni->n", d1, r)
-    b = np.einsum("ni,ni->n", d1, d2)
-    eps = 1e-18
-    denom = a * e - b * b
-    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0, 1), 0.0)
-    t = np.where(e > eps, (b * s + f) / np.maximum(e, eps), 0.0)
-    # t outside [0, 1]: clamp it and recompute s
-    t_c = np.clip(t, 0, 1)
-    s = np.where(
-        t != t_c, np.where(a > eps, np.clip((t_c * b - c) / np.maximum(a, eps), 0, 1), 0.0), s
-    )
-    t = t_c
-    return np.asarray(np.linalg.norm((p0 + s[:, None] * d1) - (q0 + t[:, None] * d2), axis=1))

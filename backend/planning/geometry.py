@@ -293,3 +293,66 @@ def point_primitive_distance(p: Primitive, T_base_frame: F64, points: F64) -> F6
         return np.asarray(np.linalg.norm(d, axis=1) - p.radius)
     excess = np.maximum(np.abs(local) - p.half_extents, 0.0)
     return np.asarray(np.linalg.norm(excess, axis=1))
+
+
+def ball_outside_ball(c: F64, r: F64, w: F64, rho: float) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """A ball containing the part of the balls B(c, r) outside the ball B(w, ρ).
+
+    The part of B(c, r) outside B(w, ρ) lies in the cap of B(c, r) beyond the plane of the
+    two spheres' intersection circle; when that plane lies beyond c (seen from w) the cap
+    is inside the ball about the circle's centre with the circle's radius, which is
+    smaller than r and farther from w. Otherwise B(c, r) itself is returned.
+
+    Args:
+        c: (K, 3) ball centres [m].
+        r: (K,) ball radii [m].
+        w: (K, 3) centres of the excluded ball [m].
+        rho: Radius of the excluded ball [m].
+
+    Returns:
+        ``(centre (K, 3), radius (K,), empty (K,))``: the covering ball, and True where
+        B(c, r) lies inside B(w, ρ) (nothing outside it).
+    """
+    v = c - w
+    a = np.sqrt(np.einsum("ij,ij->i", v, v))
+    a_ = np.maximum(a, 1e-12)
+    x0 = (a * a + rho * rho - r * r) / (2.0 * a_)  # plane of the intersection circle
+    h2 = rho * rho - x0 * x0
+    cap = (x0 >= a) & (h2 > 0) & (a > 1e-9)
+    centre = np.where(cap[:, None], w + (x0 / a_)[:, None] * v, c)
+    rad = np.where(cap, np.sqrt(np.maximum(h2, 0.0)), r)
+    return centre, rad, np.asarray(a + r <= rho)
+
+
+def point_segment_distance(p: F64, a: F64, b: F64) -> F64:
+    """Distances (N,) from points p (N, 3) to segments a–b (N, 3)."""
+    ab = b - a
+    t = np.clip(
+        np.einsum("ni,ni->n", p - a, ab) / np.maximum(np.einsum("ni,ni->n", ab, ab), 1e-18), 0, 1
+    )
+    return np.asarray(np.linalg.norm(p - (a + t[:, None] * ab), axis=1))
+
+
+def segment_distance(p0: F64, p1: F64, q0: F64, q1: F64) -> F64:
+    """Smallest distances (N,) between segments p0–p1 and q0–q1 (each (N, 3)).
+
+    Closest points of the two lines clamped to the segments (Ericson, Real-Time
+    Collision Detection, 5.1.9), vectorised.
+    """
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.einsum("ni,ni->n", d1, d1)
+    e = np.einsum("ni,ni->n", d2, d2)
+    f = np.einsum("ni,ni->n", d2, r)
+    c = np.einsum("ni,ni->n", d1, r)
+    b = np.einsum("ni,ni->n", d1, d2)
+    eps = 1e-18
+    denom = a * e - b * b
+    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0, 1), 0.0)
+    t = np.where(e > eps, (b * s + f) / np.maximum(e, eps), 0.0)
+    # t outside [0, 1]: clamp it and recompute s
+    t_c = np.clip(t, 0, 1)
+    s = np.where(
+        t != t_c, np.where(a > eps, np.clip((t_c * b - c) / np.maximum(a, eps), 0, 1), 0.0), s
+    )
+    t = t_c
+    return np.asarray(np.linalg.norm((p0 + s[:, None] * d1) - (q0 + t[:, None] * d2), axis=1))
