@@ -392,7 +392,8 @@ def reachable_camera_pose(
     axis. Every non-singular IK solution of every view (each joint in the wrap nearest
     ``q_ref`` within the joint ranges) is a candidate; the first free of collision is
     taken in this order: elbow-up and well-conditioned (elbow and wrist at least 10° from
-    their singularities), elbow-up, well-conditioned, the rest; then the nearest to
+    their singularities), elbow-up, well-conditioned, the rest; then an image within 60°
+    of upright (camera roll) before a sideways or inverted one; then the nearest to
     ``q_ref``; then the earlier view.
 
     Args:
@@ -419,10 +420,11 @@ def reachable_camera_pose(
     axis = np.cross(n, to_base)
     axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.array([0, 0, 1.0])
     candidates = []
+    rolls = np.radians([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 180.0])
     for tilt in np.radians([0.0, 10.0, 20.0, 30.0, 40.0, -10.0, -20.0]):
         view = so3_exp(axis * tilt) @ n
         eye = target_base + distance_m * view
-        for roll in np.radians([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 180.0]):
+        for roll in rolls:
             T_cam = look_at(eye, target_base)
             T_cam[:3, :3] = T_cam[:3, :3] @ so3_exp(np.array([0.0, 0.0, roll]))
             candidates.append(T_cam)
@@ -437,7 +439,8 @@ def reachable_camera_pose(
         well = np.all(np.abs(np.sin(sols[:, [2, 4]])) >= np.sin(_WELL_CONDITIONED), axis=1)
         up = elbow_up(sols)
         tier = np.where(up, 0, 2) + np.where(well, 0, 1)
-        order = np.lexsort((view_i, np.linalg.norm(sols - ref, axis=1), tier))
+        sideways = np.abs(rolls[view_i % len(rolls)]) > np.radians(60.0) + 1e-9
+        order = np.lexsort((view_i, np.linalg.norm(sols - ref, axis=1), sideways, tier))
         for s in range(0, len(order), 16):  # checked in rank order, a few at a time
             idx = order[s : s + 16]
             free = np.ones(len(idx), dtype=bool) if check is None else check.free_many(sols[idx])

@@ -195,16 +195,20 @@ def test_lever_arms_bound_the_speed_of_every_body_point() -> None:
 
 
 def test_path_search_goes_around_what_the_straight_line_hits() -> None:
-    # hull_section station 0: the joint line from home to the capture passes through the hull
+    # hull_section station 1: the joint line from home to the capture (under the hull's
+    # overhang) passes through the hull
     world = build_world(load_scene("hull_section"))
-    check = station_check(world, 0)
-    target, _ = default_target(world, 0)
+    check = station_check(world, 1)
+    target, _ = default_target(world, 1)
     home = free_home(check, target)
-    _, _, q = station_configuration(world, 0)
+    _, _, q = station_configuration(world, 1)
     assert home is not None and not check.path_free(np.stack([home, q]))
     path = joint_path_to(check, home, q)
-    assert path is not None and 3 <= len(path) <= 4  # one or two intermediates
+    assert path is not None and 3 <= len(path) <= 6
     assert check.path_free(path) and _inside(path)
+    exact = ConfigurationCheck(collision_environment(world, 1))
+    S = interpolate_joint_path(path, max_step_rad=0.01, lever_m=check.lever_m, max_move_m=0.015)
+    assert all(exact.free(x) for x in S[::10])
     np.testing.assert_array_equal(path[0], home)
     np.testing.assert_array_equal(path[-1], q)
     np.testing.assert_allclose(fk(path[-1]), fk(q))

@@ -72,7 +72,14 @@ def test_capture_pose_is_reachable_and_consistent(hull_capture) -> None:  # type
     target = transform_points(invert_T(c.T_base_camera), c.part_base.vertices)
     depth = c.depth_m[360, 640]
     assert 0.6 < depth < 0.8  # default stand-off 0.7 m
-    assert np.min(target[:, 2]) > 0.3
+    # what the camera sees lies beyond the D415's 0.3 m minimum range (the hull may reach
+    # beside the camera, out of view, on a tilted view under its overhang)
+    uvw = target @ c.K.T
+    ahead = uvw[:, 2] > 1e-6
+    uv = uvw[ahead, :2] / uvw[ahead, 2:]
+    seen = (uv[:, 0] >= 0) & (uv[:, 0] < c.width) & (uv[:, 1] >= 0) & (uv[:, 1] < c.height)
+    assert seen.sum() > 1000 and np.min(target[ahead][seen, 2]) > 0.3
+    assert np.min(np.linalg.norm(target, axis=1)) > 0.3
 
 
 def test_capture_round_trip_and_perception_loader(hull_capture, tmp_path) -> None:  # type: ignore[no-untyped-def]
