@@ -1,0 +1,70 @@
+"""The randomised planning suite's goals on its first cases (issue 10; bench/planning_suite.py).
+
+Cases 0..N_CASES-1 of seed 0 of ``sim.scenegen.suite_case``, each planned with the
+planner's defaults and judged from the plan document against exact ground truth
+(``sim.plan_eval.audit_plan``): no colliding motion, no configuration outside the joint
+ranges, coverage of the reachable true surface ≥ 97 % median and ≥ 90 % in every case,
+an approach wherever one exists. Definitions: docs/planning-suite.md.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+SEED = 0
+N_CASES = 20
+
+
+@pytest.fixture(scope="module")
+def rows() -> list[dict[str, Any]]:
+    from bench.planning_suite import case_line, run_case
+
+    out = []
+    for i in range(N_CASES):  # the suite's own cases: the bench's first rows
+        row = run_case(SEED, i)
+        print(case_line(row))
+        out.append(row)
+    return out
+
+
+def failed(rows: list[dict[str, Any]], bad: Any) -> list[str]:
+    return [f"{r['name']} ({r['draw']['kind']})" for r in rows if bad(r)]
+
+
+def test_every_case_has_a_plan(rows: list[dict[str, Any]]) -> None:
+    assert not failed(rows, lambda r: r["plan_error"]), [r["plan_error"] for r in rows]
+
+
+def test_no_motion_collides(rows: list[dict[str, Any]]) -> None:
+    ok = [r for r in rows if not r["plan_error"]]
+    hits = {
+        r["name"]: r["audit"]["collisions"] for r in ok if any(r["audit"]["collisions"].values())
+    }
+    assert not hits
+
+
+def test_every_configuration_is_within_the_joint_ranges(rows: list[dict[str, Any]]) -> None:
+    ok = [r for r in rows if not r["plan_error"]]
+    assert not {r["name"]: r["audit"]["out_of_range"] for r in ok if r["audit"]["out_of_range"]}
+
+
+def test_coverage_of_the_reachable_surface(rows: list[dict[str, Any]]) -> None:
+    cov = np.array([0.0 if r["plan_error"] else r["audit"]["coverage"] for r in rows])
+    assert np.median(cov) >= 0.97, cov.round(3).tolist()
+    assert cov.min() >= 0.90, failed(
+        rows, lambda r: r["plan_error"] or r["audit"]["coverage"] < 0.9
+    )
+
+
+def test_an_approach_wherever_one_exists(rows: list[dict[str, Any]]) -> None:
+    ok = [r for r in rows if not r["plan_error"]]
+    missing = [
+        r["name"] for r in ok if r["audit"]["approach_exists"] and not r["audit"]["approach_found"]
+    ]
+    assert not missing
+    assert sum(r["audit"]["approach_exists"] for r in ok) >= N_CASES // 2  # the goal is tested
