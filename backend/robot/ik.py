@@ -47,8 +47,8 @@ _ELBOW_SLACK_MAX = 2e-9
 _INV_TWO_PI = 1.0 / _TWO_PI
 # A wrap this close outside a joint range counts as inside (and is clamped onto it) [rad].
 _RANGE_TOL = 1e-12
-# Poses per block: the block's temporaries stay in the core's cache.
-_CHUNK = 2048
+# Poses per block: the block's temporaries stay in cache (measured best of 1024-16384).
+_CHUNK = 8192
 # Below this many values per array the per-call overhead of numpy dominates.
 _SMALL_BLOCK = 256
 
@@ -366,7 +366,9 @@ def _solve_block(
                 np.add(th, nan4, out=buf)
             th = buf
         q[..., j] = th.transpose(3, 0, 1, 2)
-    np.copyto(q, np.pi, where=q == -np.pi)  # every angle in (-π, π]
+    at_minus_pi = q == -np.pi  # every angle in (-π, π]
+    if at_minus_pi.any():
+        q[at_minus_pi] = np.pi
     _per_elbow_branch(ok, valid)
     near.reshape(m, 4)[...] = close.reshape(4, m).T
     _per_elbow_branch(ok & close, singular)
