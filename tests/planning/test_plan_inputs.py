@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sim_capture = pytest.importorskip("sim.capture")
@@ -27,10 +28,15 @@ def test_region_outside_the_image(capture: Capture) -> None:
         make_plan(capture, Roi((rectangle(1400, 800, 1500, 900),)))
 
 
-def test_region_inside_a_port_hole_is_not_on_the_part(capture: Capture) -> None:
-    # the port hole of station 0's view: the camera measures nothing of the part there
+def test_region_where_the_camera_saw_no_part(capture: Capture) -> None:
+    # a 24 × 24 px window without depth (a port hole, past the hull's end): off the part
+    void = (capture.depth_m <= 0).astype(np.int64)
+    integral = np.pad(void.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    w = 24
+    full = (integral[w:, w:] - integral[:-w, w:] - integral[w:, :-w] + integral[:-w, :-w]) == w * w
+    v, u = np.argwhere(full)[0]
     with pytest.raises(PlanInputError, match=r"no depth data|does not overlap the located part"):
-        make_plan(capture, Roi((rectangle(200, 250, 270, 310),)))
+        make_plan(capture, Roi((rectangle(u + 1, v + 1, u + w - 1, v + w - 1),)))
 
 
 def test_region_no_configuration_reaches(capture: Capture) -> None:
