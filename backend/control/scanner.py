@@ -72,8 +72,9 @@ class ScanConfig:
         free_speed_m_s: Speed of free Cartesian moves [m/s].
         approach_tolerance_rad: Joint-space tolerance of approach waypoints [rad].
         transfer_tolerance_rad: Largest joint deviation from a planned transfer's first
-            configuration after the lift (contact compliance moves the arm a little from
-            the planned waypoint) [rad].
+            configuration after the lift [rad]: in contact the tool turns onto the surface
+            normal the lasers measure, a few degrees from the planned one (the cloud's
+            normal estimate), and the force control moves it along its axis.
         max_stage_s: Time limit of any single motion stage [s] (simulated time).
         check_every: Periods between calls of the cancellation check.
     """
@@ -97,7 +98,7 @@ class ScanConfig:
     lift_gap_m: float = 0.03
     free_speed_m_s: float = 0.1
     approach_tolerance_rad: float = 1e-3
-    transfer_tolerance_rad: float = 0.05
+    transfer_tolerance_rad: float = 0.15
     max_stage_s: float = 60.0
     check_every: int = 50
 
