@@ -81,7 +81,9 @@ class PixelCloud:
         m = np.asarray(mask, dtype=bool)
         if m.shape != self.index.shape:
             raise PerceptionError(f"image mask must have shape {self.index.shape}, got {m.shape}")
-        return m[self.pixels[:, 1], self.pixels[:, 0]]
+        # One gather by flat pixel index: several times cheaper than indexing by
+        # (row, column) pairs.
+        return np.take(m.ravel(), self.keys())
 
 
 def backproject(
@@ -106,33 +108,47 @@ def backproject(
     Returns:
         The cloud with every point's pixel.
     """
-    Z = np.asarray(depth_m, dtype=np.float64)
+    Z = np.asarray(depth_m)
     if Z.ndim != 2:
         raise PerceptionError(f"depth image must be (H, W), got shape {Z.shape}")
+    if not np.issubdtype(Z.dtype, np.floating):
+        Z = Z.astype(np.float64)
     Km = np.asarray(K, dtype=np.float64)
     T = np.asarray(T_base_camera, dtype=np.float64)
-    valid = np.isfinite(Z) & (min_depth_m <= Z) & (max_depth_m >= Z)
+    H, W = Z.shape
+    # Thresholds compared in float64 (a float32 image would otherwise round them).
+    lo, hi = np.float64(min_depth_m), np.float64(max_depth_m)
+    valid = np.isfinite(Z) & (lo <= Z) & (hi >= Z)
     if mask is not None:
         if mask.shape != Z.shape:
             raise PerceptionError(f"mask must have shape {Z.shape}, got {mask.shape}")
         valid &= mask
-    v, u = np.nonzero(valid)
-    z = Z[v, u]
-    x = (u - Km[0, 2] - Km[0, 1] * (v - Km[1, 2]) / Km[1, 1]) / Km[0, 0] * z
-    y = (v - Km[1, 2]) / Km[1, 1] * z
-    # Written out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall,
-    # thin product is slower than three fused multiply-adds on a busy machine.
+    flat = np.flatnonzero(valid)
+    z = Z.ravel()[flat].astype(np.float64)
+    v, u = np.divmod(flat, W)
+    # The ray of pixel (u, v) in the base frame is R·((u - cx)/fx - s·y/fx, y, 1) with
+    # y = (v - cy)/fy: per coordinate a term of the column plus a term of the row, so
+    # each coordinate is one sum of two small-table look-ups times the depth. Written
+    # out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall, thin
+    # product is slower than fused passes on a busy machine.
+    y_row = (np.arange(H) - Km[1, 2]) / Km[1, 1]
+    x_col = (np.arange(W) - Km[0, 2]) / Km[0, 0]
+    x_row = -Km[0, 1] * y_row / Km[0, 0]
     R, t = T[:3, :3], T[:3, 3]
-    points = np.empty((v.size, 3))
+    points = np.empty((flat.size, 3))
     for k in range(3):
-        points[:, k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z + t[k]
-    index = np.full(Z.shape, -1, dtype=np.int32)
-    index[v, u] = np.arange(v.size, dtype=np.int32)
+        col = R[k, 0] * x_col
+        row = R[k, 0] * x_row + R[k, 1] * y_row + R[k, 2]
+        points[:, k] = (col[u] + row[v]) * z + t[k]
+    index = np.full(H * W, -1, dtype=np.int32)
+    index[flat] = np.arange(flat.size, dtype=np.int32)
+    pixels = np.empty((flat.size, 2), dtype=np.int32)
+    pixels[:, 0], pixels[:, 1] = u, v
     return PixelCloud(
         points=points,
-        pixels=np.stack([u, v], axis=1).astype(np.int32),
+        pixels=pixels,
         depth=z,
-        index=index,
+        index=index.reshape(H, W),
         K=Km,
         T_base_camera=T,
     )
@@ -186,7 +202,7 @@ def estimate_normals_at(
     *,
     samples: int = 17,
     min_points: int = 6,
-    chunk: int = 4096,
+    chunk: int = 256,
 ) -> NormalEstimate:
     """Normals by PCA of the cloud points within ``radius_m`` of each query point.
 
@@ -215,46 +231,80 @@ def estimate_normals_at(
     H, W = cloud.shape
     f = 0.5 * (cloud.K[0, 0] + cloud.K[1, 1])
     grid = np.linspace(-1.0, 1.0, samples)
-    gu, gv = (g.ravel() for g in np.meshgrid(grid, grid))
     M = Q.shape[0]
     normals = np.full((M, 3), np.nan)
     centroids = np.full((M, 3), np.nan)
     counts = np.zeros(M, dtype=np.int64)
+    if M == 0 or len(cloud) == 0:
+        return NormalEstimate(normals, centroids, counts)
     c_cam = cloud.camera_center
     r2 = radius_m * radius_m
     T = cloud.T_base_camera
+    S = samples * samples
+    # All queries' sample columns and rows at once: the grid is the product of S
+    # columns and S rows around each query's projection.
+    z = np.maximum((Q - T[:3, 3]) @ T[:3, 2], 1e-6)
+    uv = project_to_pixels(cloud, Q)
+    half = np.ceil(radius_m * f / z)[:, None]
+    uu = np.clip(np.rint(uv[:, 0, None] + grid * half), 0, W - 1).astype(np.intp)
+    vv = np.clip(np.rint(uv[:, 1, None] + grid * half), 0, H - 1).astype(np.intp)
+    # A window smaller than the grid (or clipped at the image border) samples a pixel
+    # more than once; each is counted once. Sample columns (rows) are sorted, so a
+    # repeat equals its predecessor, and a pixel repeats iff its column or row does.
+    new_u = np.ones(uu.shape, dtype=bool)
+    new_u[:, 1:] = uu[:, 1:] != uu[:, :-1]
+    new_v = np.ones(vv.shape, dtype=bool)
+    new_v[:, 1:] = vv[:, 1:] != vv[:, :-1]
+    repeats = np.asarray(~(new_u.all(axis=1) & new_v.all(axis=1)))
+    vvW = vv * W
+    index = cloud.index.ravel()
+    # Coordinates as separate contiguous rows: three 1-D gathers and (m, S) arithmetic
+    # are several times cheaper than gathering and reducing (m, S, 3) blocks.
+    X, Y, Z = np.ascontiguousarray(cloud.points.T)
+    flat = np.empty((chunk, samples, samples), dtype=np.intp)
     for s in range(0, M, chunk):
-        p = Q[s : s + chunk]
-        z = np.maximum((p - T[:3, 3]) @ T[:3, 2], 1e-6)
-        uv = project_to_pixels(cloud, p)
-        half = np.ceil(radius_m * f / z)[:, None]
-        uu = np.clip(np.rint(uv[:, 0, None] + gu * half), 0, W - 1).astype(np.intp)
-        vv = np.clip(np.rint(uv[:, 1, None] + gv * half), 0, H - 1).astype(np.intp)
-        nb = cloud.index[vv, uu]  # (m, S) neighbour indices or -1
-        P = cloud.points[np.maximum(nb, 0)]
-        d = P - p[:, None, :]
-        w = (nb >= 0) & (np.einsum("msk,msk->ms", d, d) <= r2)
-        # A window smaller than the grid samples some pixels twice; count each once.
-        key = np.where(w, nb, -1)
-        order = np.argsort(key, axis=1)
-        srt = np.take_along_axis(key, order, axis=1)
-        rep = np.zeros_like(w)
-        rep_sorted = np.concatenate(
-            [np.zeros((srt.shape[0], 1), bool), srt[:, 1:] == srt[:, :-1]], axis=1
-        )
-        np.put_along_axis(rep, order, rep_sorted, axis=1)
-        w &= ~rep
-        n = w.sum(axis=1)
-        wf = w.astype(np.float64)
-        cen = np.einsum("ms,msk->mk", wf, P) / np.maximum(n, 1)[:, None]
-        D = (P - cen[:, None, :]) * wf[..., None]
-        C = np.einsum("msi,msj->mij", D, D)
+        e = min(s + chunk, M)
+        m = e - s
+        fl = flat[:m]
+        np.add(vvW[s:e, :, None], uu[s:e, None, :], out=fl)
+        nb = np.take(index, fl.reshape(m, S))  # (m, S) neighbour indices, -1 = none
+        # -1 gathers the last point; those samples are masked out below.
+        dx = np.take(X, nb)
+        dx -= Q[s:e, 0, None]
+        dy = np.take(Y, nb)
+        dy -= Q[s:e, 1, None]
+        dz = np.take(Z, nb)
+        dz -= Q[s:e, 2, None]
+        d2 = dx * dx
+        d2 += dy * dy
+        d2 += dz * dz
+        w = d2 <= r2
+        w &= nb >= 0
+        if repeats[s:e].any():
+            w &= (new_v[s:e, :, None] & new_u[s:e, None, :]).reshape(m, S)
+        n = np.count_nonzero(w, axis=1)
+        # Moments about the query point (small numbers, no cancellation): the
+        # centroid offset S1/n and the scatter S2 - n·mean·meanᵀ about the centroid.
+        dx *= w
+        dy *= w
+        dz *= w
+        mean = np.stack([dx.sum(axis=1), dy.sum(axis=1), dz.sum(axis=1)], axis=1)
+        mean /= np.maximum(n, 1)[:, None]
+        C = np.empty((m, 3, 3))
+        C[:, 0, 0] = np.einsum("ms,ms->m", dx, dx)
+        C[:, 1, 1] = np.einsum("ms,ms->m", dy, dy)
+        C[:, 2, 2] = np.einsum("ms,ms->m", dz, dz)
+        C[:, 0, 1] = C[:, 1, 0] = np.einsum("ms,ms->m", dx, dy)
+        C[:, 0, 2] = C[:, 2, 0] = np.einsum("ms,ms->m", dx, dz)
+        C[:, 1, 2] = C[:, 2, 1] = np.einsum("ms,ms->m", dy, dz)
+        C -= n[:, None, None] * mean[:, :, None] * mean[:, None, :]
         _, vecs = np.linalg.eigh(C)
         nrm = vecs[:, :, 0]
+        p = Q[s:e]
         flip = np.einsum("mk,mk->m", nrm, c_cam - p) < 0
         nrm[flip] *= -1.0
         ok = n >= min_points
-        normals[s : s + p.shape[0]][ok] = nrm[ok]
-        centroids[s : s + p.shape[0]][ok] = cen[ok]
-        counts[s : s + p.shape[0]] = n
+        normals[s:e][ok] = nrm[ok]
+        centroids[s:e][ok] = (p + mean)[ok]
+        counts[s:e] = n
     return NormalEstimate(normals, centroids, counts)
