@@ -40,7 +40,7 @@ GOALS = {
 """Issue 10's goals for the suite."""
 
 
-def run_case(seed: int, index: int, *, points: int = 2000) -> dict[str, Any]:
+def run_case(seed: int, index: int, *, points: int = 1000) -> dict[str, Any]:
     """Generate, plan and judge case ``index`` of ``seed``; one JSON-ready row."""
     from backend.core.errors import HullscanError
     from backend.planning.plan import make_plan
@@ -233,7 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=200, help="number of cases (default 200)")
     ap.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
     ap.add_argument("--start", type=int, default=0, help="first case index (default 0)")
-    ap.add_argument("--points", type=int, default=2000, help="truth points per region")
+    ap.add_argument(
+        "--points", type=int, default=1000, help="truth points per region (default 1000)"
+    )
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "planning_suite.json")
     args = ap.parse_args(argv)

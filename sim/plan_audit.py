@@ -34,15 +34,33 @@ YAWS = (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)
 class ExactChecker(Protocol):
     """What the ground truth needs of an exact checker (``sim.truth.TruthChecker``)."""
 
-    def collides(
+    def env_collides(
         self,
         q: ArrayLike,
         *,
         margin_m: float = 0.0,
         patch_centers: ArrayLike | None = None,
         patch_radius_m: float = 0.035,
-        self_margin_m: float | None = None,
     ) -> Bool: ...
+
+    def self_collides(self, q: ArrayLike, *, margin_m: float = 0.0) -> Bool: ...
+
+
+def exact_collides(
+    checker: ExactChecker, q: ArrayLike, *, margin_m: float, patch_centers: ArrayLike | None = None
+) -> Bool:
+    """(N,) True where configurations (N, 6) come within ``margin_m`` of the true scene or
+    touch themselves (self-contact at zero margin).
+
+    The self test is cheap and runs first; the scene is tested only for the rest.
+    """
+    Q = np.asarray(q, dtype=np.float64).reshape(-1, 6)
+    hit = np.asarray(checker.self_collides(Q, margin_m=0.0), dtype=bool).copy()
+    rest = ~hit
+    if rest.any():
+        P = None if patch_centers is None else np.asarray(patch_centers).reshape(-1, 3)[rest]
+        hit[rest] = checker.env_collides(Q[rest], margin_m=margin_m, patch_centers=P)
+    return hit
 
 
 @dataclass(frozen=True)
@@ -137,7 +155,7 @@ def region_truth(
     *,
     checker: ExactChecker,
     margin_m: float = 0.01,
-    target_points: int = 2000,
+    target_points: int = 1000,
     tool: str = "cw_probe",
     robot: RobotDescription = UR10E,
 ) -> RegionTruth:
@@ -241,7 +259,7 @@ def reachable_points(
         if rows.size == 0:
             continue
         q = cand[rows, k[rows]]
-        hit = checker.collides(q, margin_m=margin_m, patch_centers=points[rows], self_margin_m=0.0)
+        hit = exact_collides(checker, q, margin_m=margin_m, patch_centers=points[rows])
         free = rows[~hit]
         out[free] = True
         q_out[free] = q[~hit]
@@ -254,6 +272,7 @@ __all__ = [
     "RegionTruth",
     "cast_region",
     "contact_poses",
+    "exact_collides",
     "reachable_points",
     "region_truth",
 ]

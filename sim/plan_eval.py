@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 from backend.core.transforms import make_T
 from backend.robot import UR10E, RobotDescription, fk, ik_tcp, load_tool_calibration
 
-from .plan_audit import ExactChecker, RegionTruth
+from .plan_audit import ExactChecker, RegionTruth, exact_collides
 
 F64 = NDArray[np.float64]
 Bool = NDArray[np.bool_]
@@ -264,7 +264,7 @@ class _Batch:
                 if patched
                 else None
             )
-            c = checker.collides(Q, margin_m=margin_m, patch_centers=P, self_margin_m=0.0)
+            c = exact_collides(checker, Q, margin_m=margin_m, patch_centers=P)
             np.logical_or.at(hit, M[c], True)
         return hit
 

@@ -45,6 +45,9 @@ MIN_REACHABLE_SHARE = 0.25
 """A case is valid when the robot reaches at least this share of its region's true surface."""
 MIN_REGION_AREA_PX = 20_000
 """... and at least this many of the region's pixels see the part."""
+TRUTH_POINTS = 1000
+"""About how many true surface points sample a region (coverage in steps of 0.1 %; its
+binomial standard error at 97 % is 0.5 %)."""
 MAX_MARGIN_M = 0.02
 """Largest clearance the suite's exact checks ask for [m] (the planner's margin is 1 cm)."""
 
@@ -111,7 +114,7 @@ def random_case(
     checker: CheckerFactory = default_checker,
     margin_m: float = 0.01,
     min_reachable_share: float = MIN_REACHABLE_SHARE,
-    target_points: int = 2000,
+    target_points: int = TRUTH_POINTS,
     max_draws: int = 40,
 ) -> Case:
     """Draw scenes from ``rng`` until one is a valid case.
@@ -183,6 +186,7 @@ __all__ = [
     "MAX_MARGIN_M",
     "MIN_REACHABLE_SHARE",
     "MIN_REGION_AREA_PX",
+    "TRUTH_POINTS",
     "Case",
     "CheckerFactory",
     "default_checker",

@@ -37,12 +37,15 @@ class IntervalChecker:
         self.lo, self.hi = lo, hi
         self.patched = 0
 
-    def collides(self, q: Any, *, margin_m: float = 0.0, patch_centers: Any = None, **kw: Any):
+    def env_collides(self, q: Any, *, margin_m: float = 0.0, patch_centers: Any = None, **kw: Any):
         q = np.asarray(q).reshape(-1, 6)
         if patch_centers is not None:
             self.patched += len(q)
         w = 10.0 * margin_m  # 1 cm of margin = 0.1 rad of joint 0
         return (q[:, 0] >= self.lo - w) & (q[:, 0] <= self.hi + w)
+
+    def self_collides(self, q: Any, *, margin_m: float = 0.0) -> np.ndarray:
+        return np.zeros(len(np.asarray(q).reshape(-1, 6)), dtype=bool)
 
 
 def tool_pose(q: np.ndarray) -> np.ndarray:

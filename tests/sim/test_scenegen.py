@@ -162,14 +162,17 @@ class FreeChecker:
     def __init__(self) -> None:
         self.calls = 0
 
-    def collides(self, q: Any, **kw: Any) -> np.ndarray:
+    def env_collides(self, q: Any, **kw: Any) -> np.ndarray:
         self.calls += 1
+        return np.zeros(len(np.asarray(q).reshape(-1, 6)), dtype=bool)
+
+    def self_collides(self, q: Any, **kw: Any) -> np.ndarray:
         return np.zeros(len(np.asarray(q).reshape(-1, 6)), dtype=bool)
 
 
 class BlockedChecker(FreeChecker):
-    def collides(self, q: Any, **kw: Any) -> np.ndarray:
-        return ~super().collides(q, **kw)
+    def env_collides(self, q: Any, **kw: Any) -> np.ndarray:
+        return ~super().env_collides(q, **kw)
 
 
 def test_case_i_of_seed_s_is_always_the_same_scene() -> None:
