@@ -6,8 +6,10 @@
   cell and the image with the part → binary map of dissimilar pixels → contours →
   filled regions → back-project → DBSCAN → the largest or the closest cluster.
 
-DBSCAN runs on a voxel-downsampled cloud (Open3D ``cluster_dbscan``) and the labels
-are propagated back to every point through the voxel each point fell in.
+DBSCAN runs on a voxel-downsampled cloud and the labels are propagated back to every
+point through the voxel each point fell in. :func:`dbscan` gives the labels of Open3D's
+``cluster_dbscan`` from one k-d tree pair query and the connected components of the
+core points.
 """
 
 from __future__ import annotations
@@ -43,6 +45,83 @@ class LocateResult:
     image_mask: NDArray[np.bool_]
 
 
+_DENSE_CELLS = 1 << 23
+"""Voxel grids up to this many cells are numbered through a dense table; larger ones
+by sorting the keys."""
+
+
+def _voxel_groups(xyz: F64, voxel_m: float) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
+    """Voxels of points (3, N): each point's voxel number (voxels in the order of
+    their key, as ``np.unique`` numbers them) and the points in each voxel."""
+    ijk = [np.floor(c / voxel_m).astype(np.int64) for c in xyz]
+    for c in ijk:
+        c -= c.min()
+    dims = [int(c.max()) + 1 for c in ijk]
+    # One int64 key per voxel: a 1-D look-up is much faster than unique(axis=0).
+    keys = (ijk[0] * dims[1] + ijk[1]) * dims[2] + ijk[2]
+    cells = dims[0] * dims[1] * dims[2]
+    if cells > _DENSE_CELLS:
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        return inverse, counts
+    occupied = np.zeros(cells, dtype=bool)
+    occupied[keys] = True
+    uniq = np.flatnonzero(occupied)
+    number = np.empty(cells, dtype=np.intp)
+    number[uniq] = np.arange(uniq.size)
+    inverse = number[keys]
+    return inverse, np.bincount(inverse, minlength=uniq.size)
+
+
+def dbscan(points: F64, eps: float, min_points: int) -> NDArray[np.int32]:
+    """DBSCAN labels (M,) of points (M, 3), -1 for noise, as Open3D's ``cluster_dbscan``.
+
+    Neighbours are the points closer than ``eps`` (the point itself included); a
+    core point has at least ``min_points``. Clusters are the connected components
+    of the core points, numbered in the order of their lowest point index; a border
+    point (not core, next to a core point) joins the first cluster that reaches it,
+    the lowest-numbered cluster among its core neighbours.
+
+    Args:
+        points: (M, 3) points [m].
+        eps: Neighbourhood radius [m] (strict).
+        min_points: Neighbours (itself included) that make a point core.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    M = points.shape[0]
+    labels = np.full(M, -1, dtype=np.int32)
+    if M == 0:
+        return labels
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    pairs = tree.query_pairs(np.nextafter(eps, 0.0), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    degree = 1 + np.bincount(i, minlength=M) + np.bincount(j, minlength=M)
+    core = degree >= min_points
+    core_idx = np.flatnonzero(core)
+    if core_idx.size == 0:
+        return labels
+    both = core[i] & core[j]
+    graph = coo_matrix((np.ones(int(both.sum()), dtype=np.int8), (i[both], j[both])), (M, M))
+    _, comp = connected_components(graph, directed=False)
+    # Number the components that hold core points by their lowest core point.
+    roots, first = np.unique(comp[core_idx], return_index=True)
+    rank = np.empty(int(comp.max()) + 1, dtype=np.int32)
+    rank[roots[np.argsort(first, kind="stable")]] = np.arange(roots.size, dtype=np.int32)
+    labels[core_idx] = rank[comp[core_idx]]
+    # Border points: the lowest label among their core neighbours.
+    one = core[i] != core[j]
+    ci = core[i[one]]
+    border, by = np.where(ci, j[one], i[one]), np.where(ci, i[one], j[one])
+    none = np.iinfo(np.int32).max
+    lowest = np.full(M, none, dtype=np.int32)
+    np.minimum.at(lowest, border, labels[by])
+    hit = lowest < none
+    labels[hit] = lowest[hit]
+    return labels
+
+
 def cluster_points(
     points: F64, *, eps_m: float = 0.02, min_points: int = 10, voxel_m: float = 0.01
 ) -> NDArray[np.int32]:
@@ -58,25 +137,16 @@ def cluster_points(
     Returns:
         Label of each point, -1 for noise.
     """
-    import open3d as o3d
-
     if eps_m <= voxel_m:
         raise LocateError(f"eps_m ({eps_m}) must exceed voxel_m ({voxel_m})")
     P = np.asarray(points, dtype=np.float64)
     if P.shape[0] == 0:
         return np.zeros(0, dtype=np.int32)
-    ijk = np.floor(P / voxel_m).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    dims = ijk.max(axis=0) + 1
-    # One int64 key per voxel: a 1-D unique is much faster than unique(axis=0).
-    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    centroids = np.zeros((counts.size, 3))
-    np.add.at(centroids, inverse, P)
-    centroids /= counts[:, None]
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centroids))
-    vlabels = np.asarray(pc.cluster_dbscan(eps=eps_m, min_points=min_points), dtype=np.int32)
-    return vlabels[inverse]
+    xyz = np.ascontiguousarray(P.T)
+    inverse, counts = _voxel_groups(xyz, voxel_m)
+    sums = [np.bincount(inverse, weights=c, minlength=counts.size) for c in xyz]
+    centroids = np.stack(sums, axis=1) / counts[:, None]
+    return dbscan(centroids, eps_m, min_points)[inverse]
 
 
 def _cluster_stats(labels: NDArray[np.int32]) -> NDArray[np.int64]:
@@ -100,16 +170,24 @@ def _choose(
     if pick == "largest":
         return int(candidates[np.argmax(sizes[candidates])])
     # Closest: a low percentile of the range, robust to a few stray points.
-    rng = np.linalg.norm(cloud.points - cloud.camera_center, axis=1)
-    near = [float(np.percentile(rng[labels == c], 5.0)) for c in candidates]
+    c = cloud.camera_center
+    near = []
+    for k in candidates:
+        idx = np.flatnonzero(labels == k)
+        d2 = np.square(np.take(cloud.points[:, 0], idx) - c[0])
+        d2 += np.square(np.take(cloud.points[:, 1], idx) - c[1])
+        d2 += np.square(np.take(cloud.points[:, 2], idx) - c[2])
+        near.append(float(np.percentile(np.sqrt(d2), 5.0)))
     return int(candidates[int(np.argmin(near))])
 
 
-def _result(cloud: PixelCloud, labels: NDArray[np.int32], label: int) -> LocateResult:
+def _result(
+    cloud: PixelCloud, labels: NDArray[np.int32], sizes: NDArray[np.int64], label: int
+) -> LocateResult:
     mask = labels == label
-    img = np.zeros(cloud.shape, dtype=bool)
-    img[cloud.pixels[mask, 1], cloud.pixels[mask, 0]] = True
-    return LocateResult(mask, labels, label, _cluster_stats(labels), img)
+    # The pixels of the part through the index image (-1, no point, reads False).
+    img = np.take(np.append(mask, False), cloud.index)
+    return LocateResult(mask, labels, label, sizes, img)
 
 
 def locate_large(
@@ -134,7 +212,9 @@ def locate_large(
     """
     labels = cluster_points(cloud.points, eps_m=eps_m, min_points=min_points, voxel_m=voxel_m)
     sizes = _cluster_stats(labels)
-    return _result(cloud, labels, _choose(cloud, labels, sizes, "closest", min_cluster_points))
+    return _result(
+        cloud, labels, sizes, _choose(cloud, labels, sizes, "closest", min_cluster_points)
+    )
 
 
 def ssim_change_mask(
@@ -216,4 +296,4 @@ def locate_small(
     labels = np.full(len(cloud), -1, dtype=np.int32)
     labels[sub] = sub_labels
     sizes = _cluster_stats(labels)
-    return _result(cloud, labels, _choose(cloud, labels, sizes, pick, min_cluster_points))
+    return _result(cloud, labels, sizes, _choose(cloud, labels, sizes, pick, min_cluster_points))

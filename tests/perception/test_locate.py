@@ -50,3 +50,28 @@ def test_small_part_by_ssim() -> None:
     assert iou > 0.9
     with pytest.raises(LocateError, match="SSIM change map is empty"):
         locate_small(cloud, empty, empty)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dbscan_gives_open3d_labels(seed: int) -> None:
+    """Same labels, numbering included, as Open3D's cluster_dbscan on seeded clouds of
+    blobs, a wavy sheet and scattered noise (seeds 1 and 2 have border points next to
+    core points of two clusters, which go to the first cluster found)."""
+    import open3d as o3d
+
+    from backend.perception.locate import dbscan
+
+    rng = np.random.default_rng(seed)
+    blobs = [
+        rng.normal(rng.uniform(-0.5, 0.5, 3), rng.uniform(0.01, 0.05), (400, 3)) for _ in range(4)
+    ]
+    u, v = rng.uniform(0, 0.3, (2, 1500))
+    sheet = np.stack([u, v, 0.01 * np.sin(20 * u)], 1) + rng.uniform(-0.4, 0.4, 3)
+    noise = rng.uniform(-0.8, 0.8, (300, 3))
+    P = rng.permutation(np.concatenate([*blobs, sheet, noise]))
+    eps, min_points = rng.uniform(0.015, 0.04), int(rng.integers(4, 15))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    expected = np.asarray(pc.cluster_dbscan(eps=eps, min_points=min_points), dtype=np.int32)
+    got = dbscan(P, eps, min_points)
+    assert expected.max() >= 1 and (expected == -1).any()  # several clusters and noise
+    assert np.array_equal(got, expected)
