@@ -116,10 +116,15 @@ def case_line(row: dict[str, Any]) -> str:
     ap = ("found" if a["approach_found"] else "none ") + (
         "/exists" if a["approach_exists"] else "/-     "
     )
+    first = " ".join(
+        f"{k[0]}@{v['at']}:{1e3 * v.get('clearance_m', float('nan')):.1f}mm"
+        + ("+self" if v["self"] else "")
+        for k, v in a["first_collision"].items()
+    )
     return (
         f"{head}  cov {_pct(a['coverage'])} coll r{c['raster']} t{c['transfer']} "
         f"a{c['approach']} oor {a['out_of_range']} appr {ap} "
-        f"plan {a['plan_time_s']:5.2f}s {tail}"
+        f"plan {a['plan_time_s']:5.2f}s {tail}" + (f"  first {first}" if first else "")
     )
 
 

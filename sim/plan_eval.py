@@ -251,8 +251,13 @@ class _Batch:
         return int(sum(len(q) for q in self.q))
 
     def run(self, checker: ExactChecker, n_motions: int, margin_m: float) -> Bool:
-        """(n_motions,) True where a state of the motion collides (margin ``margin_m``)."""
+        """(n_motions,) True where a state of the motion collides (margin ``margin_m``).
+
+        The first colliding state of each motion is kept in :attr:`first`
+        (motion → (state (6,), patch centre (3,) or None)).
+        """
         hit = np.zeros(n_motions, dtype=bool)
+        self.first: dict[int, tuple[F64, F64 | None]] = {}
         for patched in (False, True):
             idx = [i for i, p in enumerate(self.patch) if (p is not None) == patched]
             if not idx:
@@ -266,6 +271,10 @@ class _Batch:
             )
             c = exact_collides(checker, Q, margin_m=margin_m, patch_centers=P)
             np.logical_or.at(hit, M[c], True)
+            rows = np.nonzero(c)[0]
+            for m, r in zip(*np.unique(M[rows], return_index=True), strict=True):
+                if int(m) not in self.first:
+                    self.first[int(m)] = (Q[rows[r]], None if P is None else P[rows[r]])
         return hit
 
 
@@ -325,6 +334,9 @@ class PlanAudit:
             Cartesian legs the IK cannot follow (``tool_line``).
         plan_time_s: ``timings_ms.total`` [s].
         n_checked: States checked exactly.
+        first_collision: Per colliding kind, its first colliding state: ``at`` (the
+            waypoint of a raster motion — a step's first — or the ``before`` of a transfer),
+            ``tcp`` position [m], ``self`` contact, ``clearance_m`` to the scene.
     """
 
     coverage: float
@@ -341,6 +353,7 @@ class PlanAudit:
     inconsistent: dict[str, int]
     plan_time_s: float
     n_checked: int
+    first_collision: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_collisions(self) -> int:
@@ -362,7 +375,29 @@ class PlanAudit:
             "inconsistent": dict(self.inconsistent),
             "plan_time_s": round(self.plan_time_s, 4),
             "n_checked": self.n_checked,
+            "first_collision": self.first_collision,
         }
+
+
+def _describe(
+    checker: ExactChecker,
+    q: F64,
+    patch: F64 | None,
+    at: int | None,
+    tool: str,
+    robot: RobotDescription,
+) -> dict[str, Any]:
+    """A colliding state for the report: where, its tcp, self-contact, clearance."""
+    out: dict[str, Any] = {
+        "at": at,
+        "tcp": np.round(tcp_positions(q[None], tool, robot)[0], 4).tolist(),
+        "self": bool(checker.self_collides(q[None])[0]),
+    }
+    clearance = getattr(checker, "env_clearance", None)
+    if clearance is not None:
+        d = clearance(q[None], patch_centers=None if patch is None else patch[None])
+        out["clearance_m"] = round(float(d[0]), 5)
+    return out
 
 
 def _pose_matches(T_a: F64, T_b: F64) -> bool:
@@ -471,6 +506,16 @@ def audit_plan(
     down, ok_line = tool_line(q_stand, T_top, sd, tool=tool, robot=robot)
     strict.add(_decimate(down, res), 0, P[0])
     hit = exact.run(checker, n_all, 0.0)
+    first: dict[str, Any] = {}
+    for kind, lo, hi in (("raster", 0, base), ("transfer", base, a_id), ("approach", a_id, n_all)):
+        ids = [m for m in sorted(exact.first) if lo <= m < hi]
+        if ids:
+            m = ids[0]
+            if kind == "raster":
+                at: int | None = m if m < K else int(steps[m - K])
+            else:
+                at = mv.transfers[m - base].before if kind == "transfer" else 0
+            first[kind] = _describe(checker, *exact.first[m], at, tool, robot)
     line_hit = bool(strict.run(checker, 1, mv.margin_m)[0]) or not ok_line
     on_step = np.zeros(K, dtype=bool)
     on_step[steps] = True
@@ -485,8 +530,8 @@ def audit_plan(
         confs.append(np.asarray(ap["path"], dtype=np.float64).reshape(-1, 6))
     confs += [t.path for t in mv.transfers if t.path is not None]
     C = np.concatenate(confs)
-    lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
-    out = np.any((lo > C) | (hi < C), axis=1)
+    q_lo, q_hi = robot.q_min - 1e-9, robot.q_max + 1e-9
+    out = np.any((q_lo > C) | (q_hi < C), axis=1)
     cov = coverage(truth, mv, 0.5 * float(np.min(cal.probe_face_size)))
     n_reach = int(truth.reachable.sum())
     n_cov = int((cov & truth.reachable).sum())
@@ -511,6 +556,7 @@ def audit_plan(
         approach_exists=approach_free or not line_hit,
         approach_free=bool(approach_free),
         inconsistent=inc,
+        first_collision=first,
         plan_time_s=float(doc.get("timings_ms", {}).get("total", float("nan"))) / 1e3,
         n_checked=exact.size + strict.size,
     )

@@ -178,11 +178,15 @@ def test_audit_counts_each_colliding_motion_once() -> None:
     # waypoint 4 collides: both steps through it; steps of 5 mrad are checked at their ends
     a = audit_plan(doc, tr, IntervalChecker(q[4, 0], q[4, 0]))
     assert a.collisions["raster"] == 2
+    assert a.first_collision["raster"]["at"] == 4 and not a.first_collision["raster"]["self"]
+    tcp = np.asarray(doc["tool_poses"])[4, :3, 3]
+    np.testing.assert_allclose(a.first_collision["raster"]["tcp"], tcp, atol=6e-5)
     assert audit_plan(doc, tr, IntervalChecker(q[4, 0] + 1e-3, q[4, 0] + 4e-3)).n_collisions == 0
     # a transfer whose joint path sweeps joint 0 through a 10 mrad interval
     mid = 0.5 * (q[9, 0] + q[10, 0])
     a = audit_plan(doc, tr, IntervalChecker(mid, mid + 0.0101))
     assert a.collisions == {"raster": 0, "transfer": 1, "approach": 0}
+    assert list(a.first_collision) == ["transfer"] and a.first_collision["transfer"]["at"] == 10
     # the approach: its joint line crosses joint 0 = 0.15; the straight line then too
     a = audit_plan(doc, tr, IntervalChecker(0.15, 0.1601))
     assert a.collisions["approach"] == 1 and not a.approach_free and not a.approach_exists
@@ -296,3 +300,4 @@ def test_a_configuration_pushed_into_an_obstacle_is_a_raster_collision(hull_trut
     doc["joint_path"][1] = nearest_solution(q_in.q[0], q[1]).tolist()
     a = audit_plan(doc, tr, checker)
     assert a.collisions["raster"] == 2
+    assert a.first_collision["raster"]["clearance_m"] < 0
