@@ -262,6 +262,8 @@ def estimate_normals_at(
     # are several times cheaper than gathering and reducing (m, S, 3) blocks.
     X, Y, Z = np.ascontiguousarray(cloud.points.T)
     flat = np.empty((chunk, samples, samples), dtype=np.intp)
+    C = np.empty((M, 3, 3))  # scatter matrices about the centroids
+    mean = np.empty((M, 3))  # centroid offsets from the queries
     for s in range(0, M, chunk):
         e = min(s + chunk, M)
         m = e - s
@@ -283,28 +285,63 @@ def estimate_normals_at(
         if repeats[s:e].any():
             w &= (new_v[s:e, :, None] & new_u[s:e, None, :]).reshape(m, S)
         n = np.count_nonzero(w, axis=1)
+        counts[s:e] = n
         # Moments about the query point (small numbers, no cancellation): the
         # centroid offset S1/n and the scatter S2 - n·mean·meanᵀ about the centroid.
         dx *= w
         dy *= w
         dz *= w
-        mean = np.stack([dx.sum(axis=1), dy.sum(axis=1), dz.sum(axis=1)], axis=1)
-        mean /= np.maximum(n, 1)[:, None]
-        C = np.empty((m, 3, 3))
-        C[:, 0, 0] = np.einsum("ms,ms->m", dx, dx)
-        C[:, 1, 1] = np.einsum("ms,ms->m", dy, dy)
-        C[:, 2, 2] = np.einsum("ms,ms->m", dz, dz)
-        C[:, 0, 1] = C[:, 1, 0] = np.einsum("ms,ms->m", dx, dy)
-        C[:, 0, 2] = C[:, 2, 0] = np.einsum("ms,ms->m", dx, dz)
-        C[:, 1, 2] = C[:, 2, 1] = np.einsum("ms,ms->m", dy, dz)
-        C -= n[:, None, None] * mean[:, :, None] * mean[:, None, :]
-        _, vecs = np.linalg.eigh(C)
-        nrm = vecs[:, :, 0]
-        p = Q[s:e]
-        flip = np.einsum("mk,mk->m", nrm, c_cam - p) < 0
-        nrm[flip] *= -1.0
-        ok = n >= min_points
-        normals[s:e][ok] = nrm[ok]
-        centroids[s:e][ok] = (p + mean)[ok]
-        counts[s:e] = n
+        mc = mean[s:e]
+        mc[:, 0], mc[:, 1], mc[:, 2] = dx.sum(axis=1), dy.sum(axis=1), dz.sum(axis=1)
+        mc /= np.maximum(n, 1)[:, None]
+        Cc = C[s:e]
+        Cc[:, 0, 0] = np.einsum("ms,ms->m", dx, dx)
+        Cc[:, 1, 1] = np.einsum("ms,ms->m", dy, dy)
+        Cc[:, 2, 2] = np.einsum("ms,ms->m", dz, dz)
+        Cc[:, 0, 1] = Cc[:, 1, 0] = np.einsum("ms,ms->m", dx, dy)
+        Cc[:, 0, 2] = Cc[:, 2, 0] = np.einsum("ms,ms->m", dx, dz)
+        Cc[:, 1, 2] = Cc[:, 2, 1] = np.einsum("ms,ms->m", dy, dz)
+        Cc -= n[:, None, None] * mc[:, :, None] * mc[:, None, :]
+    nrm = _smallest_eigenvector(C)
+    flip = np.einsum("mk,mk->m", nrm, c_cam - Q) < 0
+    nrm[flip] *= -1.0
+    ok = counts >= min_points
+    normals[ok] = nrm[ok]
+    centroids[ok] = (Q + mean)[ok]
     return NormalEstimate(normals, centroids, counts)
+
+
+def _smallest_eigenvector(C: F64, *, gap: float = 1e-4) -> F64:
+    """(M, 3) unit eigenvectors of the smallest eigenvalue of symmetric (M, 3, 3) C.
+
+    Closed form (the trigonometric solution of the characteristic cubic, then the
+    largest cross product of two rows of C - λ·I), several times cheaper than a
+    batched ``eigh``; matrices whose two smallest eigenvalues are closer than
+    ``gap`` times the largest, where that direction is ill-conditioned, go to
+    ``eigh``. Either way the vector agrees with ``eigh``'s up to sign and ~1e-12.
+    """
+    c00, c11, c22 = C[:, 0, 0], C[:, 1, 1], C[:, 2, 2]
+    c01, c02, c12 = C[:, 0, 1], C[:, 0, 2], C[:, 1, 2]
+    q = (c00 + c11 + c22) / 3.0
+    a, b, c = c00 - q, c11 - q, c22 - q
+    p = np.sqrt((a * a + b * b + c * c + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12)) / 6.0)
+    ps = np.where(p > 0, p, 1.0)
+    a, b, c, d, e, f = a / ps, b / ps, c / ps, c01 / ps, c02 / ps, c12 / ps
+    half_det = 0.5 * (a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e))
+    phi = np.arccos(np.clip(half_det, -1.0, 1.0)) / 3.0
+    l_max = q + 2.0 * p * np.cos(phi)
+    l_min = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    l_mid = 3.0 * q - l_max - l_min
+    r0 = np.stack([c00 - l_min, c01, c02], axis=1)
+    r1 = np.stack([c01, c11 - l_min, c12], axis=1)
+    r2 = np.stack([c02, c12, c22 - l_min], axis=1)
+    cand = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)
+    norm2 = np.einsum("mck,mck->mc", cand, cand)
+    pick = np.argmax(norm2, axis=1)
+    rows = np.arange(C.shape[0])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = cand[rows, pick] / np.sqrt(norm2[rows, pick])[:, None]
+    bad = ~(l_mid - l_min > gap * np.abs(l_max)) | ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        v[bad] = np.linalg.eigh(C[bad])[1][:, :, 0]
+    return np.asarray(v)

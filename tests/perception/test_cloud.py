@@ -69,3 +69,26 @@ def test_bad_inputs() -> None:
         backproject(np.zeros(5), np.eye(3), np.eye(4))
     with pytest.raises(PerceptionError, match="mask must have shape"):
         backproject(np.ones((4, 4)), np.eye(3), np.eye(4), mask=np.ones((3, 3), bool))
+
+
+def test_closed_form_normal_matches_eigh() -> None:
+    """The closed-form smallest eigenvector agrees with eigh up to sign, on seeded
+    scatter matrices of flat, curved and degenerate (rank-1, isotropic) patches."""
+    from backend.perception.cloud import _smallest_eigenvector
+
+    rng = np.random.default_rng(7)
+    scale = rng.uniform(0.0, 1.0, (3000, 1, 3)) ** 3 * np.array([1.0, 1.0, 0.1])
+    A = rng.normal(size=(3000, 3, 40)) * scale.transpose(0, 2, 1)
+    C = A @ A.transpose(0, 2, 1)
+    C[:10] = np.einsum("mi,mj->mij", *(2 * [rng.normal(size=(10, 3))]))  # rank 1
+    C[10:20] = np.eye(3) * rng.uniform(0.1, 1.0, (10, 1, 1))  # all equal
+    v = _smallest_eigenvector(C)
+    w = np.linalg.eigh(C)[1][:, :, 0]
+    assert np.allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-12)
+    # An eigenvector of the smallest eigenvalue; for distinct eigenvalues, eigh's.
+    lam = np.linalg.eigvalsh(C)
+    resid = np.linalg.norm(np.einsum("mij,mj->mi", C, v) - lam[:, :1] * v, axis=1)
+    assert np.all(resid <= 1e-12 * np.maximum(lam[:, 2], 1e-300))
+    distinct = lam[:, 1] - lam[:, 0] > 1e-3 * lam[:, 2]
+    cos = np.abs(np.einsum("mk,mk->m", v, w))[distinct]
+    assert distinct.sum() > 2000 and np.all(1.0 - cos < 1e-14)
