@@ -40,21 +40,34 @@ GOALS = {
 """Issue 10's goals for the suite."""
 
 
-def run_case(seed: int, index: int, *, points: int = 1000) -> dict[str, Any]:
-    """Generate, plan and judge case ``index`` of ``seed``; one JSON-ready row."""
+def run_case(
+    seed: int, index: int, *, points: int = 1000, cache: Path | None = None
+) -> dict[str, Any]:
+    """Generate (or read from ``cache``), plan and judge case ``index`` of ``seed``; one
+    JSON-ready row."""
     from backend.core.errors import HullscanError
     from backend.planning.plan import make_plan
+    from sim.case_store import load_case, save_case
     from sim.plan_eval import audit_plan
     from sim.scenegen import suite_case
 
     t0 = time.perf_counter()
-    case = suite_case(seed, index, target_points=points)
+    where = None if cache is None else cache / f"s{seed}_c{index}_p{points}"
+    cached = where is not None and (where / "case.json").is_file()
+    if cached:
+        assert where is not None
+        case = load_case(where)
+    else:
+        case = suite_case(seed, index, target_points=points)
+        if where is not None:
+            save_case(case, where)
     t1 = time.perf_counter()
     cap = case.backend_capture()
     row: dict[str, Any] = {
         "seed": seed,
         "index": index,
         "name": case.name,
+        "cached": cached,
         "redraws": case.redraws,
         "rejected": list(case.rejected),
         "draw": _plain(case.draw),
@@ -103,7 +116,8 @@ def case_line(row: dict[str, Any]) -> str:
     """One progress line of a case."""
     d, tr = row["draw"], row["truth"]
     head = (
-        f"{row['name']:<14} {d['kind']:<11} obst {len(d['obstacles'])} "
+        f"{row['name']:<14}{'*' if row.get('cached') else ' '}{d['kind']:<11} "
+        f"obst {len(d['obstacles'])} "
         f"{d['roi_shape'][:4]}{'+h' if d['roi_holes'] else '  '} "
         f"pts {tr['n_points']:4d} reach {_pct(tr['reachable_share'])}"
     )
@@ -150,6 +164,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         inc.update(r["audit"]["inconsistent"])
     reasons = Counter(x.split(":")[0] for r in rows for x in r["rejected"])
     t = {k: float(np.mean([r["times_s"][k] for r in rows])) for k in ("generate", "plan", "audit")}
+    fresh = [r["times_s"]["generate"] for r in rows if not r.get("cached")]
     s: dict[str, Any] = {
         "n_cases": len(rows),
         "n_plan_failed": len(rows) - len(ok),
@@ -173,6 +188,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "redraws": int(sum(r["redraws"] for r in rows)),
         "redraw_reasons": dict(reasons),
         "mean_case_times_s": t,
+        "n_cached": len(rows) - len(fresh),
+        "mean_generate_fresh_s": float(np.mean(fresh)) if fresh else float("nan"),
     }
     s["goals_met"] = {
         "collisions": sum(coll.values()) == GOALS["collisions"] and len(ok) == len(rows),
@@ -219,7 +236,9 @@ def summary_table(s: dict[str, Any], seed: int, indices: list[int]) -> str:
         f"{s['plan_time_p50_s']:>9.2f} s / {s['plan_time_p95_s']:.2f} s",
         f"  {'inconsistent motions':<40} {s['inconsistent']}",
         "  mean time per case: "
-        + ", ".join(f"{k} {v:.1f} s" for k, v in s["mean_case_times_s"].items()),
+        + ", ".join(f"{k} {v:.1f} s" for k, v in s["mean_case_times_s"].items())
+        + f" ({s['n_cached']} cases read from the store; a fresh draw "
+        f"{s['mean_generate_fresh_s']:.1f} s)",
     ]
     return "\n".join(lines)
 
@@ -243,7 +262,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "planning_suite.json")
+    ap.add_argument(
+        "--cache",
+        type=Path,
+        default=ROOT / "bench" / "results" / "planning_suite_cases",
+        help="store of generated cases, keyed by the generator's source fingerprint",
+    )
+    ap.add_argument("--no-cache", action="store_true", help="draw every case afresh")
     args = ap.parse_args(argv)
+    from sim.case_store import fingerprint
+
+    fp = fingerprint()
+    cache = None if args.no_cache else args.cache / fp[:16]
     indices = list(range(args.start, args.start + args.cases))
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
@@ -260,12 +290,15 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
-            futs = [pool.submit(run_case, args.seed, i, points=args.points) for i in indices]
+            futs = [
+                pool.submit(run_case, args.seed, i, points=args.points, cache=cache)
+                for i in indices
+            ]
             for f in futs:
                 report(f.result())
     else:
         for i in indices:
-            report(run_case(args.seed, i, points=args.points))
+            report(run_case(args.seed, i, points=args.points, cache=cache))
     s = summarize(rows)
     print(summary_table(s, args.seed, indices))
     print(f"  wall {(time.perf_counter() - t0) / 60:.1f} min with {args.jobs} process(es)")
@@ -277,6 +310,8 @@ def main(argv: list[str] | None = None) -> int:
         "jobs": args.jobs,
         "wall_s": time.perf_counter() - t0,
         "commit": _git_commit(),
+        "generator_fingerprint": fp,
+        "cache": None if cache is None else str(cache),
         "machine": platform.platform(),
         "goals": GOALS,
         "summary": s,

@@ -499,12 +499,6 @@ def audit_plan(
     else:
         up, ok = tool_line(Q[0], T[0], -sd, tool=tool, robot=robot)
         q_stand = up[-1]
-    # does an approach exist? the straight line, then the descent, clear by the margin
-    line = interpolate(np.vstack([mv.capture_q, q_stand]), res)[0]
-    strict.add(line, 0, None)
-    T_top = fk(q_stand, robot)[0] @ cal.T_flange_tcp
-    down, ok_line = tool_line(q_stand, T_top, sd, tool=tool, robot=robot)
-    strict.add(_decimate(down, res), 0, P[0])
     hit = exact.run(checker, n_all, 0.0)
     first: dict[str, Any] = {}
     for kind, lo, hi in (("raster", 0, base), ("transfer", base, a_id), ("approach", a_id, n_all)):
@@ -516,13 +510,20 @@ def audit_plan(
             else:
                 at = mv.transfers[m - base].before if kind == "transfer" else 0
             first[kind] = _describe(checker, *exact.first[m], at, tool, robot)
-    line_hit = bool(strict.run(checker, 1, mv.margin_m)[0]) or not ok_line
     on_step = np.zeros(K, dtype=bool)
     on_step[steps] = True
     on_step[steps + 1] = True
     step_hit = hit[K:base] | hit[steps] | hit[steps + 1]
     raster_hit = int(step_hit.sum() + (hit[:K] & ~on_step).sum())
     approach_free = A is not None and not hit[a_id]
+    exists = approach_free
+    if not exists:  # the straight line, then the descent, clear by the margin
+        line = interpolate(np.vstack([mv.capture_q, q_stand]), res)[0]
+        strict.add(line, 0, None)
+        T_top = fk(q_stand, robot)[0] @ cal.T_flange_tcp
+        down, ok_line = tool_line(q_stand, T_top, sd, tool=tool, robot=robot)
+        strict.add(_decimate(down, res), 0, P[0])
+        exists = ok_line and not bool(strict.run(checker, 1, mv.margin_m)[0])
     # joint ranges of every configuration the document holds
     ap = doc.get("approach")
     confs = [mv.capture_q[None], Q]
@@ -553,7 +554,7 @@ def audit_plan(
         out_of_range=int(out.sum()),
         n_configurations=len(C),
         approach_found=A is not None,
-        approach_exists=approach_free or not line_hit,
+        approach_exists=exists,
         approach_free=bool(approach_free),
         inconsistent=inc,
         first_collision=first,
