@@ -26,6 +26,7 @@ from scipy.ndimage import uniform_filter1d
 from scipy.spatial import cKDTree
 
 from backend.perception.cloud import PixelCloud, estimate_normals_at, project_to_pixels
+from backend.perception.errors import PerceptionError
 
 from .errors import PlanInputError
 
@@ -43,6 +44,7 @@ class _Line:
     run: NDArray[np.int64]  # (n,) run id; a run is one segment
     interpolated: bool = False
     _tree: cKDTree | None = field(default=None, repr=False)
+    _bounds: tuple[NDArray[np.bool_], F64, F64] | None = field(default=None, repr=False)
 
     @property
     def tree(self) -> cKDTree:
@@ -52,12 +54,15 @@ class _Line:
 
     def run_bounds(self) -> tuple[NDArray[np.bool_], F64, F64]:
         """Per point: is it a run end; and the along-range of its run."""
-        starts = np.r_[True, self.run[1:] != self.run[:-1]]
-        ends = np.r_[self.run[1:] != self.run[:-1], True]
-        rid = np.cumsum(starts) - 1
-        lo = self.along[starts][rid]
-        hi = self.along[ends][rid]
-        return starts | ends, lo, hi
+        if self._bounds is None:
+            change = self.run[1:] != self.run[:-1]
+            starts = np.concatenate([[True], change])
+            ends = np.concatenate([change, [True]])
+            rid = np.cumsum(starts) - 1
+            lo = self.along[starts][rid]
+            hi = self.along[ends][rid]
+            self._bounds = (starts | ends, lo, hi)
+        return self._bounds
 
 
 @dataclass(frozen=True)
@@ -90,29 +95,397 @@ class RasterPath:
 
 def _lines_from_region(
     cloud: PixelCloud, region: NDArray[np.bool_], direction: Direction, jump_m: float
-) -> list[_Line]:
-    sel = cloud.in_mask(region)
-    idx = np.nonzero(sel)[0]
-    if idx.size == 0:
+) -> _LineSet:
+    reg = np.asarray(region, dtype=bool)
+    if reg.shape != cloud.index.shape:
+        raise PerceptionError(f"image mask must have shape {cloud.index.shape}, got {reg.shape}")
+    # Walk the pixel grid line-major (a row of `grid` is one raster line): the points
+    # come out ordered by (line, along) without a sort, each pixel holding one point.
+    grid = np.where(reg, cloud.index, -1)
+    if direction == "cols":
+        grid, reg = grid.T, reg.T
+    flat = grid.ravel()
+    sel = np.flatnonzero(flat >= 0)
+    if sel.size == 0:
         raise PlanInputError("the region has no valid depth pixel", field="roi")
-    u, v = cloud.pixels[idx, 0], cloud.pixels[idx, 1]
-    key, along = (v, u) if direction == "rows" else (u, v)
-    order = np.lexsort((along, key))
-    idx, key, along = idx[order], key[order], along[order]
-    outside = np.cumsum(~region, axis=1 if direction == "rows" else 0)
-    hole_count = outside[v[order], u[order]]
-    pts = cloud.points[idx]
+    key, along = np.divmod(sel, grid.shape[1])
+    # Pixels outside the region passed so far on the line: a change between two
+    # neighbours means the line left the region (a hole) between them.
+    hole_count = np.cumsum(~reg, axis=1, dtype=np.int32).ravel()[sel]
+    pts = np.take(cloud.points, flat[sel], axis=0)
+    xyz = np.ascontiguousarray(pts.T)
     same_line = key[1:] == key[:-1]
-    jump = np.linalg.norm(pts[1:] - pts[:-1], axis=1) > jump_m
+    step = np.diff(xyz, axis=1)
+    jump = np.sqrt(np.einsum("kn,kn->n", step, step)) > jump_m
     leaves_region = hole_count[1:] != hole_count[:-1]
-    new_run = np.r_[True, ~same_line | jump | leaves_region]
+    change = ~same_line | jump | leaves_region
+    new_run = np.concatenate([[True], change])
+    run_end = np.concatenate([change, [True]])
     run = np.cumsum(new_run) - 1
-    cuts = np.nonzero(np.r_[True, ~same_line])[0]
-    bounds = np.r_[cuts, idx.size]
-    return [
-        _Line(float(key[a]), pts[a:b], along[a:b].astype(np.float64), run[a:b])
+    bounds = np.concatenate([[0], np.flatnonzero(~same_line) + 1, [sel.size]])
+    along_f = along.astype(np.float64)
+    lines = [
+        _Line(float(key[a]), pts[a:b], along_f[a:b], run[a:b])
         for a, b in itertools.pairwise(bounds)
     ]
+    return _LineSet(
+        lines,
+        xyz,
+        _ray_slack(cloud, direction, flat[sel], key, along, xyz, bounds),
+        along,
+        bounds,
+        sel,
+        grid.shape,
+        run,
+        new_run,
+        run_end,
+        _line_fans(cloud, direction, key[bounds[:-1]]),
+        cloud.camera_center,
+    )
+
+
+def _line_fans(cloud: PixelCloud, direction: Direction, keys: NDArray[np.intp]) -> F64:
+    """(L, 12) the fan of camera rays of each pixel row (or column) ``keys`` (L,).
+
+    The ray of the pixel at along coordinate t is, in the base frame,
+    ``(p0 + t·vlen)·e1 + q·e2`` with e1, e2 orthonormal and n = e1 × e2 the normal
+    of the fan's plane. Columns: e1 (0:3), e2 (3:6), n (6:9), p0, q, vlen.
+    """
+    Kinv = np.linalg.inv(cloud.K)
+    R = cloud.T_base_camera[:3, :3]
+    k = keys.astype(np.float64)
+    if direction == "rows":  # pixel (t, key)
+        P0 = np.outer(k, Kinv[:, 1]) + Kinv[:, 2]
+        V = Kinv[:, 0]
+    else:  # pixel (key, t)
+        P0 = np.outer(k, Kinv[:, 0]) + Kinv[:, 2]
+        V = Kinv[:, 1]
+    vlen = float(np.linalg.norm(V))
+    e1 = V / vlen
+    p0 = P0 @ e1
+    perp = P0 - p0[:, None] * e1
+    q = np.linalg.norm(perp, axis=1)
+    e2 = perp / q[:, None]
+    n = np.cross(e1, e2)
+    out = np.empty((keys.size, 12))
+    out[:, 0:3] = e1 @ R.T
+    out[:, 3:6] = e2 @ R.T
+    out[:, 6:9] = n @ R.T
+    out[:, 9], out[:, 10], out[:, 11] = p0, q, vlen
+    return out
+
+
+def _ray_slack(
+    cloud: PixelCloud,
+    direction: Direction,
+    idx: NDArray[np.intp],
+    key: NDArray[np.intp],
+    along: NDArray[np.intp],
+    xyz: F64,
+    bounds: NDArray[np.intp],
+) -> F64:
+    """(L,) bound [m] on the distance of each line's points from the camera rays of
+    their pixels: from each point to the point of its ray at its depth (zero up to
+    rounding for a back-projected cloud), plus a margin for rounding."""
+    u, v = (along, key) if direction == "rows" else (key, along)
+    z = cloud.depth[idx]
+    K, T = cloud.K, cloud.T_base_camera
+    H, W = cloud.shape
+    y_row = (np.arange(H) - K[1, 2]) / K[1, 1]
+    x_col = (np.arange(W) - K[0, 2]) / K[0, 0]
+    x_row = -K[0, 1] * y_row / K[0, 0]
+    dev2 = np.zeros(z.size)
+    for k in range(3):
+        col = T[k, 0] * x_col
+        row = T[k, 0] * x_row + T[k, 1] * y_row + T[k, 2]
+        dev2 += np.square(xyz[k] - ((col[u] + row[v]) * z + T[k, 3]))
+    slack = np.sqrt(np.maximum.reduceat(dev2, bounds[:-1])) + 1e-9
+    behind = np.logical_or.reduceat(~(z > 0), bounds[:-1])  # then no ray bound
+    return np.where(behind, np.inf, slack)
+
+
+def _ragged(a: NDArray[np.intp], b: NDArray[np.intp]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The ranges a[t]..b[t]-1 (each non-empty) concatenated, and where each begins."""
+    n = b - a
+    seg = np.zeros(n.size, dtype=np.intp)
+    np.cumsum(n[:-1], out=seg[1:])
+    return np.arange(int(n.sum())) + np.repeat(a - seg, n), seg
+
+
+class _LineSet:
+    """The region's raster lines and a fast, exact ``line_gap(A, B) <= spacing``.
+
+    :meth:`within_many` decides that for many line pairs at once, for most points of
+    a line without a nearest-neighbour search, from bounds on the distance d(a, B)
+    of a point a of line A to line B:
+
+    * upper: the distance to B's point at the same along coordinate (or the nearest
+      one before it);
+    * lower: the distance from a to the plane of the fan of camera rays through B's
+      pixels, less a bound on the distance of B's points from their pixels' rays
+      (:func:`_ray_slack`);
+    * a does not overhang B when every run end of B is farther than the upper bound
+      (a's nearest neighbour is then no run end).
+
+    The gap is at most ``spacing`` iff no point that does not overhang is farther and
+    one such point exists. A few evenly spaced points of each line settle most
+    pairs. The points the bounds leave open get their exact nearest neighbour and
+    the rule of :func:`_directed_gap`: the search covers only B's points whose rays
+    pass closer to a than the upper bound (a window along B, from the fan geometry).
+    """
+
+    _SAMPLE = 8  # evenly spaced points per line tried first
+    _BLOCK = 1 << 20  # point pairs per block of the exact search
+
+    def __init__(
+        self,
+        lines: list[_Line],
+        xyz: F64,
+        slack: F64,
+        along: NDArray[np.intp],
+        bounds: NDArray[np.intp],
+        pixel: NDArray[np.intp],
+        grid: tuple[int, int],
+        run: NDArray[np.intp],
+        run_start: NDArray[np.bool_],
+        run_end: NDArray[np.bool_],
+        fans: F64,
+        center: F64,
+    ) -> None:
+        self.lines = lines
+        # Coordinates as separate rows: 1-D gathers and arithmetic are much cheaper
+        # than on (n, 3) blocks.
+        self._X, self._Y, self._Z = xyz
+        self._col = along  # (N,) along coordinate of each point [px]
+        self._along = along.astype(np.float64)
+        self._length = grid[1]  # pixels along a line
+        self._start = bounds  # (L + 1,) first point of each line
+        # Flat line-major pixel grid of the point at that pixel or, where there is
+        # none, the nearest one before it in raster order; clamped to a line's first
+        # point (`_at`), every look-up gives a point of that line.
+        ff = np.full(grid[0] * grid[1], -1, dtype=np.intp)
+        ff[pixel] = np.arange(pixel.size)
+        self._ff = np.maximum.accumulate(ff)
+        self._row = np.array([int(L.key) * grid[1] for L in lines], dtype=np.intp)
+        # Run ends and each point's run range along the line (as _Line.run_bounds).
+        self._is_end = run_start | run_end
+        self._lo = self._along[run_start][run]
+        self._hi = self._along[run_end][run]
+        self._ends = np.flatnonzero(self._is_end)  # (E,) sorted
+        self._end_start = np.searchsorted(self._ends, bounds)  # (L + 1,)
+        self._fan = fans  # (L, 12), see _line_fans
+        self._c = center
+        self._offset = fans[:, 6:9] @ center  # (L,) fan plane: n·x = offset
+        self._slack = slack  # (L,) see _ray_slack
+        n = np.diff(bounds)
+        m = np.minimum(n, self._SAMPLE)
+        self._sample_start = np.concatenate([[0], np.cumsum(m)])
+        t = np.arange(int(m.sum())) - np.repeat(self._sample_start[:-1], m)
+        span = np.repeat(n - 1, m) / np.maximum(np.repeat(m - 1, m), 1)
+        self._samples = np.repeat(bounds[:-1], m) + np.rint(t * span).astype(np.intp)
+
+    def within_many(self, i: int, js: NDArray[np.intp], spacing_m: float) -> NDArray[np.bool_]:
+        """(J,) ``line_gap(lines[i], lines[j]) <= spacing_m`` for each j of ``js``."""
+        js = np.asarray(js, dtype=np.intp)
+        ok = self._forward(i, js, spacing_m)
+        if ok.any():
+            ok[ok] = self._backward(i, js[ok], spacing_m)
+        return ok
+
+    # ------------------------------------------------------------------ bounds
+
+    def _at(self, j: NDArray[np.intp] | int, col: NDArray[np.intp]) -> NDArray[np.intp]:
+        """Line j's point at along ``col`` or the nearest one before it (its first
+        point if none); j and col broadcast."""
+        return np.maximum(np.take(self._ff, self._row[j] + col), self._start[j])
+
+    def _dist2(self, g: NDArray[np.intp], x: F64, y: F64, z: F64) -> F64:
+        """Squared distances from (x, y, z) to the points ``g`` (broadcast)."""
+        out = np.square(np.take(self._X, g) - x)
+        out += np.square(np.take(self._Y, g) - y)
+        out += np.square(np.take(self._Z, g) - z)
+        return out
+
+    def _end_dist2(self, lo: int, hi: int, x: F64, y: F64, z: F64) -> F64:
+        """(n, hi - lo) squared distance from points (n,) to the nearest run end of
+        each line lo..hi-1."""
+        e0, e1 = self._end_start[lo], self._end_start[hi]
+        d2 = self._dist2(self._ends[e0:e1][None, :], x[:, None], y[:, None], z[:, None])
+        return np.asarray(np.minimum.reduceat(d2, self._end_start[lo:hi] - e0, axis=1))
+
+    def _window(self, j: NDArray[np.intp], g: NDArray[np.intp], up2: F64) -> NDArray[np.intp]:
+        """(n, 2) first and last index of the points of lines j (n,) that may be
+        nearer to points g (n,) than sqrt(up2): those whose pixel rays pass nearer."""
+        F = self._fan[j]
+        w = np.stack([self._X[g], self._Y[g], self._Z[g]], axis=1) - self._c
+        a1 = np.einsum("nk,nk->n", w, F[:, 0:3])
+        a2 = np.einsum("nk,nk->n", w, F[:, 3:6])
+        h2 = np.square(np.einsum("nk,nk->n", w, F[:, 6:9]))
+        rho2 = a1 * a1 + a2 * a2
+        lim = np.sqrt(up2) * (1 + 1e-9) + self._slack[j] + 1e-12
+        half = np.arcsin(np.sqrt(np.clip((lim * lim - h2) / np.maximum(rho2, 1e-300), 0, 1)))
+        theta = np.arctan2(a1, a2)
+        p0, q, vlen = F[:, 9], F[:, 10], F[:, 11]
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = q[:, None] * np.tan(theta[:, None] + np.stack([-half, half], 1)) - p0[:, None]
+            t /= vlen[:, None]
+        t[:, 0] = np.where(theta - half <= -np.pi / 2, -np.inf, t[:, 0])
+        t[:, 1] = np.where(theta + half >= np.pi / 2, np.inf, t[:, 1])
+        whole = ~np.isfinite(lim) | (rho2 + h2 < lim * lim)  # a next to the camera
+        t[whole] = (-np.inf, np.inf)
+        top = self._length - 1
+        lo = self._at(j, np.clip(np.ceil(t[:, 0] - 1) - 1, 0, top).astype(np.intp))
+        lo += self._along[lo] < t[:, 0] - 1
+        hi = self._at(j, np.clip(np.floor(t[:, 1] + 1), 0, top).astype(np.intp))
+        empty = (lo > hi) | (self._along[hi] > t[:, 1] + 1)
+        lo[empty], hi[empty] = self._start[j][empty], self._start[j + 1][empty] - 1
+        return np.stack([lo, hi], axis=1)
+
+    def _nearest(
+        self, j: NDArray[np.intp], g: NDArray[np.intp], up2: F64
+    ) -> tuple[F64, NDArray[np.bool_]]:
+        """Exact nearest distance [m] of points g (n,) to lines j (n,), given upper
+        bounds up2 of its square, and whether each point overhangs its line (the rule
+        of :func:`_directed_gap`)."""
+        win = self._window(j, g, up2)
+        n = win[:, 1] - win[:, 0] + 1
+        d = np.empty(g.size)
+        over = np.empty(g.size, dtype=bool)
+        cum = np.cumsum(n)
+        cut = np.searchsorted(cum, np.arange(1, 1 + int(cum[-1]) // self._BLOCK) * self._BLOCK)
+        for a, b in itertools.pairwise([0, *np.unique(cut).tolist(), g.size]):
+            if a == b:
+                continue
+            nb, gb = n[a:b], g[a:b]
+            idx, seg = _ragged(win[a:b, 0], win[a:b, 1] + 1)
+            rep = np.repeat(gb, nb)
+            d2 = self._dist2(idx, self._X[rep], self._Y[rep], self._Z[rep])
+            m = np.minimum.reduceat(d2, seg)
+            hit = np.flatnonzero(d2 == np.repeat(m, nb))
+            nn = idx[hit[np.searchsorted(hit, seg)]]  # first nearest of each point
+            al = self._along[gb]
+            d[a:b] = np.sqrt(m)
+            over[a:b] = self._is_end[nn] & ((al < self._lo[nn] - 0.5) | (al > self._hi[nn] + 0.5))
+        return d, over
+
+    # -------------------------------------------------------------- decisions
+
+    def _decide(
+        self,
+        pair: NDArray[np.intp],
+        j: NDArray[np.intp],
+        g: NDArray[np.intp],
+        up2: F64,
+        sure: NDArray[np.bool_],
+        s: float,
+    ) -> NDArray[np.int8]:
+        """Decide K pairs from the exact nearest neighbours of some of their points.
+
+        Args:
+            pair: (P,) pair (0..K-1) of each point.
+            j: (P,) the line the point is measured against.
+            g: (P,) the point (global index).
+            up2: (P,) upper bound of its squared nearest distance.
+            sure: (K,) whether the pair is known to have a point within s that does
+                not overhang.
+            s: spacing [m].
+
+        Returns:
+            (K,) 0 where a point that does not overhang is farther than s; else 1
+            where one within s that does not overhang is known; else -1.
+        """
+        K = sure.size
+        d, over = self._nearest(j, g, up2)
+        too_far = np.bincount(pair[(d > s) & ~over], minlength=K) > 0
+        overlap = sure | (np.bincount(pair[~over], minlength=K) > 0)
+        return np.where(too_far, 0, np.where(overlap, 1, -1)).astype(np.int8)
+
+    def _forward(self, i: int, js: NDArray[np.intp], s: float) -> NDArray[np.bool_]:
+        """(J,) line i's directed gap to each line of ``js`` is <= s."""
+        s2 = s * s
+        a, b = self._start[i], self._start[i + 1]
+        x, y, z, col = self._X[a:b], self._Y[a:b], self._Z[a:b], self._col[a:b]
+        # The samples first: a line with a sample surely too far is out.
+        rel = self._samples[self._sample_start[i] : self._sample_start[i + 1]] - a
+        xs, ys, zs = x[rel, None], y[rel, None], z[rel, None]
+        lo, hi = int(js.min()), int(js.max()) + 1
+        N = self._fan[js, 6:9]
+        low = np.abs(xs * N[:, 0] + ys * N[:, 1] + zs * N[:, 2] - self._offset[js])  # (S, J)
+        far = ((low - self._slack[js]) > s).T  # (J, S)
+        dE2 = self._end_dist2(lo, hi, xs[:, 0], ys[:, 0], zs[:, 0])[:, js - lo].T
+        up2s = self._dist2(self._at(js[:, None], col[rel]), xs[:, 0], ys[:, 0], zs[:, 0])
+        ok = np.zeros(js.size, dtype=bool)
+        live = np.flatnonzero(~(far & (dE2 > up2s)).any(axis=1))
+        if live.size == 0:
+            return ok
+        jl, dE2 = js[live], dE2[live]
+        up2 = self._dist2(self._at(jl[:, None], col), x, y, z)  # (J', n)
+        out = up2 > s2
+        sure = np.asarray((~out[:, rel] & (dE2 > up2[:, rel])).any(axis=1))
+        res = np.where(~out.any(axis=1) & sure, 1, -1).astype(np.int8)
+        for stage in ("samples", "all"):
+            open_ = np.flatnonzero(res < 0)
+            if open_.size == 0:
+                break
+            t, u = np.nonzero(out[open_][:, rel] if stage == "samples" else out[open_])
+            if stage == "samples":
+                u = rel[u]
+            else:  # the samples too, to find a point that does not overhang
+                t = np.concatenate([t, np.repeat(np.arange(open_.size), rel.size)])
+                u = np.concatenate([u, np.tile(rel, open_.size)])
+            if t.size == 0:
+                continue
+            r = self._decide(t, jl[open_][t], a + u, up2[open_][t, u], sure[open_], s)
+            res[open_[r == 0]] = 0
+            if stage == "all":
+                res[open_[r == 1]] = 1
+        for t_ in np.flatnonzero(res < 0).tolist():  # every point seems to overhang
+            res[t_] = line_gap(self.lines[i], self.lines[int(jl[t_])]) <= s  # both ways
+        ok[live] = res == 1
+        return ok
+
+    def _backward(self, i: int, js: NDArray[np.intp], s: float) -> NDArray[np.bool_]:
+        """(J,) each line of ``js`` has a directed gap <= s to line i."""
+        s2 = s * s
+        a, b = self._start[js], self._start[js + 1]
+        idx, seg = _ragged(a, b)
+        x, y, z = np.take(self._X, idx), np.take(self._Y, idx), np.take(self._Z, idx)
+        up2 = self._dist2(self._at(i, np.take(self._col, idx)), x, y, z)
+        ss = self._sample_start
+        sidx, sseg = _ragged(ss[js], ss[js + 1])
+        m = ss[js + 1] - ss[js]
+        sp = self._samples[sidx] - np.repeat(a - seg, m)  # each sample's place in idx
+        s_line = np.repeat(np.arange(js.size), m)
+        xs, ys, zs = x[sp], y[sp], z[sp]
+        dE2 = self._end_dist2(i, i + 1, xs, ys, zs)[:, 0]
+        slack = float(self._slack[i])
+        N = self._fan[i, 6:9]
+        low = np.abs(xs * N[0] + ys * N[1] + zs * N[2] - self._offset[i]) - slack
+        res = np.full(js.size, -1, dtype=np.int8)
+        res[np.logical_or.reduceat((low > s) & (dE2 > up2[sp]), sseg)] = 0
+        out = up2 > s2
+        sure = np.logical_or.reduceat(~out[sp] & (dE2 > up2[sp]), sseg)
+        res[(res < 0) & ~np.logical_or.reduceat(out, seg) & sure] = 1
+        line = np.repeat(np.arange(js.size), b - a)
+        for stage in ("samples", "all"):
+            open_ = np.flatnonzero(res < 0)
+            if open_.size == 0:
+                break
+            remap = np.full(js.size, -1, dtype=np.intp)
+            remap[open_] = np.arange(open_.size)
+            if stage == "samples":
+                pt = sp[(res[s_line] < 0) & out[sp]]
+            else:  # the samples too, to find a point that does not overhang
+                pt = np.concatenate([np.flatnonzero(out & (res[line] < 0)), sp[res[s_line] < 0]])
+            if pt.size == 0:
+                continue
+            r = self._decide(remap[line[pt]], np.full(pt.size, i), idx[pt], up2[pt], sure[open_], s)
+            res[open_[r == 0]] = 0
+            if stage == "all":
+                res[open_[r == 1]] = 1
+        for t in np.flatnonzero(res < 0).tolist():  # every point seems to overhang
+            res[t] = line_gap(self.lines[i], self.lines[int(js[t])]) <= s
+        return res == 1
 
 
 def _directed_gap(A: _Line, B: _Line) -> tuple[float, NDArray[np.int64], NDArray[np.bool_]]:
@@ -162,30 +535,64 @@ def _interpolate(
     return out
 
 
+def _bisection_mids(good: int, bad: int, levels: int) -> list[int]:
+    """The lines a bisection of (good, bad) may test in its next ``levels`` steps."""
+    out: list[int] = []
+    spans = [(good, bad)]
+    for _ in range(levels):
+        nxt = []
+        for g, b in spans:
+            if b - g > 1:
+                m = (g + b) // 2
+                out.append(m)
+                nxt += [(g, m), (m, b)]
+        spans = nxt
+    return out
+
+
 def select_lines(
-    lines: list[_Line], spacing_m: float, region: NDArray[np.bool_], direction: Direction
+    lineset: _LineSet, spacing_m: float, region: NDArray[np.bool_], direction: Direction
 ) -> list[_Line]:
     """Reduce and pad raster lines so adjacent lines are at most ``spacing_m`` apart.
 
     The first and last lines are always kept; between them the next kept line is the
     farthest one still within ``spacing_m`` of the current one. Where the very next
     line is already farther, ``ceil(gap / spacing) - 1`` interpolated lines are
-    inserted.
+    inserted. "Within" is ``line_gap(a, b) <= spacing_m``, decided by
+    :meth:`_LineSet.within_many` for the lines the search may test next, together.
     """
+    lines = lineset.lines
     if not lines:
         return []
     kept = [lines[0]]
     i = 0
     n = len(lines)
+    last_step = 16
     while i < n - 1:
         cur = lines[i]
+        memo: dict[int, bool] = {}
 
-        def ok(j: int, cur: _Line = cur) -> bool:
-            return line_gap(cur, lines[j]) <= spacing_m
+        def prefetch(js: list[int], i: int = i, memo: dict[int, bool] = memo) -> None:
+            todo = sorted({j for j in js if j not in memo and j < n})
+            if todo:
+                res = lineset.within_many(i, np.array(todo, dtype=np.intp), spacing_m)
+                memo.update(zip(todo, res.tolist(), strict=True))
+
+        def ok(j: int, memo: dict[int, bool] = memo) -> bool:
+            if j not in memo:
+                prefetch([j])
+            return memo[j]
 
         # Gallop then bisect for the farthest line within spacing. The gap grows
         # with the line distance; every accepted line is verified, so a
         # non-monotonic gap can only make the choice conservative, never too far.
+        # The lines this search tests are decided together, guessing from the
+        # previous step that it will stop between the same powers of two.
+        m = max(last_step, 1).bit_length()
+        guess = [i + (1 << k) for k in range(m + 1)]
+        lo_, hi_ = i + (1 << (m - 1)), i + (1 << m)
+        guess += list(range(lo_ + 1, hi_)) if hi_ - lo_ <= 32 else _bisection_mids(lo_, hi_, 4)
+        prefetch(guess)
         if not ok(i + 1):
             nxt = lines[i + 1]
             g = line_gap(cur, nxt)
@@ -199,6 +606,8 @@ def select_lines(
         good, step = i + 1, 1
         bad = n
         while good + step < n:
+            if good + step not in memo:
+                prefetch([i + (step << k) for k in range(1, 5)])  # the next gallop steps
             if ok(good + step):
                 good += step
                 step *= 2
@@ -207,11 +616,18 @@ def select_lines(
                 break
         while bad - good > 1:
             mid = (good + bad) // 2
+            if mid not in memo:
+                prefetch(
+                    list(range(good + 1, bad))
+                    if bad - good <= 24
+                    else _bisection_mids(good, bad, 3)
+                )
             if ok(mid):
                 good = mid
             else:
                 bad = mid
         kept.append(lines[good])
+        last_step = good - i
         i = good
     return kept
 
@@ -298,8 +714,8 @@ def raster_path(
         raise PlanInputError(
             f"direction must be 'rows' or 'cols', got {direction!r}", field="direction"
         )
-    lines = _lines_from_region(cloud, region, direction, jump_m or spacing_m)
-    kept = select_lines(lines, spacing_m, region, direction)
+    lineset = _lines_from_region(cloud, region, direction, jump_m or spacing_m)
+    kept = select_lines(lineset, spacing_m, region, direction)
 
     seg_pts: list[F64] = []
     seg_line: list[int] = []
