@@ -126,20 +126,21 @@ def backproject(
     flat = np.flatnonzero(valid)
     z = Z.ravel()[flat].astype(np.float64)
     v, u = np.divmod(flat, W)
-    # The ray of pixel (u, v) in the base frame is R·((u - cx)/fx - s·y/fx, y, 1) with
-    # y = (v - cy)/fy: per coordinate a term of the column plus a term of the row, so
-    # each coordinate is one sum of two small-table look-ups times the depth. Written
-    # out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall, thin
-    # product is slower than fused passes on a busy machine.
-    y_row = (np.arange(H) - Km[1, 2]) / Km[1, 1]
-    x_col = (np.arange(W) - Km[0, 2]) / Km[0, 0]
-    x_row = -Km[0, 1] * y_row / Km[0, 0]
+    # x = (u - cx - s·(v - cy)/fy)/fx · z and y = (v - cy)/fy · z, from per-column and
+    # per-row tables (the same operations, so the same bits, as the per-pixel formula).
+    fx, fy, cx, cy, skew = Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2], Km[0, 1]
+    if skew == 0.0:
+        x = np.take((np.arange(W) - cx) / fx, u) * z
+    else:
+        x = (np.take(np.arange(W) - cx, u) - np.take(skew * (np.arange(H) - cy) / fy, v)) / fx
+        x *= z
+    y = np.take((np.arange(H) - cy) / fy, v) * z
+    # Written out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall,
+    # thin product is slower than three fused multiply-adds on a busy machine.
     R, t = T[:3, :3], T[:3, 3]
     points = np.empty((flat.size, 3))
     for k in range(3):
-        col = R[k, 0] * x_col
-        row = R[k, 0] * x_row + R[k, 1] * y_row + R[k, 2]
-        points[:, k] = (col[u] + row[v]) * z + t[k]
+        points[:, k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z + t[k]
     index = np.full(H * W, -1, dtype=np.int32)
     index[flat] = np.arange(flat.size, dtype=np.int32)
     pixels = np.empty((flat.size, 2), dtype=np.int32)
