@@ -38,6 +38,8 @@ class PixelCloud:
         index: (H, W) int32 point index of each pixel; -1 where the pixel has no point.
         K: (3, 3) camera matrix [px].
         T_base_camera: (4, 4) camera pose in the base frame.
+        ray_error_m: Bound on the distance of any point from the camera ray through
+            its pixel [m]; rounding for a back-projected cloud, inf when unknown.
     """
 
     points: F64
@@ -46,6 +48,7 @@ class PixelCloud:
     index: I32
     K: F64
     T_base_camera: F64
+    ray_error_m: float = float("inf")
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -74,7 +77,7 @@ class PixelCloud:
         pts, pix, dep = self.points[sel], self.pixels[sel], self.depth[sel]
         index = np.full(self.index.shape, -1, dtype=np.int32)
         index[pix[:, 1], pix[:, 0]] = np.arange(pts.shape[0], dtype=np.int32)
-        return PixelCloud(pts, pix, dep, index, self.K, self.T_base_camera)
+        return PixelCloud(pts, pix, dep, index, self.K, self.T_base_camera, self.ray_error_m)
 
     def in_mask(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """(N,) True for points whose pixel is set in the (H, W) image ``mask``."""
@@ -145,6 +148,8 @@ def backproject(
     index[flat] = np.arange(flat.size, dtype=np.int32)
     pixels = np.empty((flat.size, 2), dtype=np.int32)
     pixels[:, 0], pixels[:, 1] = u, v
+    # A few roundings of metre-sized numbers per coordinate: ~1e-15 m; bound it far above.
+    depth_max = float(z.max()) if z.size else 0.0
     return PixelCloud(
         points=points,
         pixels=pixels,
@@ -152,6 +157,7 @@ def backproject(
         index=index.reshape(H, W),
         K=Km,
         T_base_camera=T,
+        ray_error_m=1e-9 * (1.0 + depth_max + float(np.abs(t).max())),
     )
 
 

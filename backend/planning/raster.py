@@ -185,8 +185,10 @@ def _ray_slack(
     bounds: NDArray[np.intp],
 ) -> F64:
     """(L,) bound [m] on the distance of each line's points from the camera rays of
-    their pixels: from each point to the point of its ray at its depth (zero up to
-    rounding for a back-projected cloud), plus a margin for rounding."""
+    their pixels: the cloud's own bound if it has one (a back-projected cloud), else
+    from each point to the point of its ray at its depth, plus a margin for rounding."""
+    if np.isfinite(cloud.ray_error_m):
+        return np.full(bounds.size - 1, cloud.ray_error_m + 1e-9)
     u, v = (along, key) if direction == "rows" else (key, along)
     z = cloud.depth[idx]
     K, T = cloud.K, cloud.T_base_camera
@@ -236,6 +238,7 @@ class _LineSet:
 
     _SAMPLE = 8  # evenly spaced points per line tried first
     _BLOCK = 1 << 20  # point pairs per block of the exact search
+    _FEW = 512  # open points searched without trying the samples first
 
     def __init__(
         self,
@@ -370,6 +373,11 @@ class _LineSet:
 
     # -------------------------------------------------------------- decisions
 
+    def _stages(self, n_open: int) -> tuple[str, ...]:
+        """Exact searches for ``n_open`` points left open: all at once when they are
+        few, else the samples first (a line too far usually shows it there)."""
+        return ("all",) if n_open <= self._FEW else ("samples", "all")
+
     def _decide(
         self,
         pair: NDArray[np.intp],
@@ -423,7 +431,7 @@ class _LineSet:
         out = up2 > s2
         sure = np.asarray((~out[:, rel] & (dE2 > up2[:, rel])).any(axis=1))
         res = np.where(~out.any(axis=1) & sure, 1, -1).astype(np.int8)
-        for stage in ("samples", "all"):
+        for stage in self._stages(int(out[res < 0].sum())):
             open_ = np.flatnonzero(res < 0)
             if open_.size == 0:
                 break
@@ -467,7 +475,7 @@ class _LineSet:
         sure = np.logical_or.reduceat(~out[sp] & (dE2 > up2[sp]), sseg)
         res[(res < 0) & ~np.logical_or.reduceat(out, seg) & sure] = 1
         line = np.repeat(np.arange(js.size), b - a)
-        for stage in ("samples", "all"):
+        for stage in self._stages(int(out[res[line] < 0].sum())):
             open_ = np.flatnonzero(res < 0)
             if open_.size == 0:
                 break

@@ -142,3 +142,33 @@ def test_columns_direction(hull_case: HullCase) -> None:
     # column lines run vertically on the hull (z changes along a segment)
     seg0 = r.points[r.segment == 0]
     assert np.ptp(seg0[:, 2]) > 5 * np.ptp(seg0[:, 1])
+
+
+@pytest.mark.parametrize("perturb_m", [0.0, 0.002])
+def test_line_selection_decides_like_line_gap(hull_case: HullCase, perturb_m: float) -> None:
+    """The batched decision of line selection equals ``line_gap(a, b) <= spacing`` on
+    seeded pairs, also for points moved off their pixels' rays (the bound then comes
+    from the points, not from the cloud)."""
+    import dataclasses
+
+    from backend.planning.raster import _lines_from_region, line_gap
+
+    rng = np.random.default_rng(3)
+    cloud = hull_case.cloud
+    if perturb_m:
+        noise = rng.normal(0.0, perturb_m, cloud.points.shape)
+        cloud = dataclasses.replace(cloud, points=cloud.points + noise, ray_error_m=np.inf)
+    region = hull_case.roi.mask(1280, 720)
+    for direction in ("rows", "cols"):
+        lines = _lines_from_region(cloud, region, direction, 0.02)
+        n = len(lines.lines)
+        decided = 0
+        for _ in range(12):
+            i = int(rng.integers(0, n - 2))
+            js = np.unique(np.clip(i + rng.integers(1, 60, 10), 0, n - 1))
+            s = float(rng.uniform(0.005, 0.04))
+            got = lines.within_many(i, js, s)
+            want = [line_gap(lines.lines[i], lines.lines[j]) <= s for j in js]
+            assert got.tolist() == want
+            decided += len(js)
+        assert decided > 100
