@@ -13,6 +13,7 @@ Pixel convention (OpenCV): pixel ``(u, v)`` has its centre at image coordinates
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -57,6 +58,17 @@ class PixelCloud:
     def shape(self) -> tuple[int, int]:
         """Image size ``(H, W)`` [px]."""
         return (int(self.index.shape[0]), int(self.index.shape[1]))
+
+    @cached_property
+    def xyz(self) -> F64:
+        """(3, N) the points' coordinates as contiguous rows x, y, z [m], base frame.
+
+        Made once per cloud: gathers and arithmetic on one coordinate at a time are
+        several times cheaper on rows than on the columns of ``points``.
+        """
+        out = np.ascontiguousarray(self.points.T)
+        out.flags.writeable = False
+        return out
 
     @property
     def camera_center(self) -> F64:
@@ -139,18 +151,26 @@ def backproject(
         x *= z
     y = np.take((np.arange(H) - cy) / fy, v) * z
     # Written out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall,
-    # thin product is slower than three fused multiply-adds on a busy machine.
+    # thin product is slower than three fused multiply-adds on a busy machine. Each
+    # coordinate is made as a contiguous row, in reused buffers; the rows are kept as
+    # the cloud's ``xyz``.
     R, t = T[:3, :3], T[:3, 3]
-    points = np.empty((flat.size, 3))
+    xyz = np.empty((3, flat.size))
+    tmp = np.empty(flat.size)
     for k in range(3):
-        points[:, k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z + t[k]
+        row = xyz[k]
+        np.multiply(x, R[k, 0], out=row)
+        row += np.multiply(y, R[k, 1], out=tmp)
+        row += np.multiply(z, R[k, 2], out=tmp)
+        row += t[k]
+    points = np.ascontiguousarray(xyz.T)
     index = np.full(H * W, -1, dtype=np.int32)
     index[flat] = np.arange(flat.size, dtype=np.int32)
     pixels = np.empty((flat.size, 2), dtype=np.int32)
     pixels[:, 0], pixels[:, 1] = u, v
     # A few roundings of metre-sized numbers per coordinate: ~1e-15 m; bound it far above.
     depth_max = float(z.max()) if z.size else 0.0
-    return PixelCloud(
+    cloud = PixelCloud(
         points=points,
         pixels=pixels,
         depth=z,
@@ -159,6 +179,9 @@ def backproject(
         T_base_camera=T,
         ray_error_m=1e-9 * (1.0 + depth_max + float(np.abs(t).max())),
     )
+    xyz.flags.writeable = False
+    cloud.__dict__["xyz"] = xyz  # the cached property, already made
+    return cloud
 
 
 def cloud_from_capture(capture: Capture, **kwargs: float) -> PixelCloud:
@@ -267,7 +290,7 @@ def estimate_normals_at(
     index = cloud.index.ravel()
     # Coordinates as separate contiguous rows: three 1-D gathers and (m, S) arithmetic
     # are several times cheaper than gathering and reducing (m, S, 3) blocks.
-    X, Y, Z = np.ascontiguousarray(cloud.points.T)
+    X, Y, Z = cloud.xyz
     flat = np.empty((chunk, samples, samples), dtype=np.intp)
     C = np.empty((M, 3, 3))  # scatter matrices about the centroids
     mean = np.empty((M, 3))  # centroid offsets from the queries

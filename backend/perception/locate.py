@@ -137,12 +137,16 @@ def cluster_points(
     Returns:
         Label of each point, -1 for noise.
     """
+    P = np.asarray(points, dtype=np.float64)
+    return _cluster_xyz(np.ascontiguousarray(P.T), eps_m, min_points, voxel_m)
+
+
+def _cluster_xyz(xyz: F64, eps_m: float, min_points: int, voxel_m: float) -> NDArray[np.int32]:
+    """:func:`cluster_points` of points given as (3, N) coordinate rows."""
     if eps_m <= voxel_m:
         raise LocateError(f"eps_m ({eps_m}) must exceed voxel_m ({voxel_m})")
-    P = np.asarray(points, dtype=np.float64)
-    if P.shape[0] == 0:
+    if xyz.shape[1] == 0:
         return np.zeros(0, dtype=np.int32)
-    xyz = np.ascontiguousarray(P.T)
     inverse, counts = _voxel_groups(xyz, voxel_m)
     sums = [np.bincount(inverse, weights=c, minlength=counts.size) for c in xyz]
     centroids = np.stack(sums, axis=1) / counts[:, None]
@@ -170,13 +174,13 @@ def _choose(
     if pick == "largest":
         return int(candidates[np.argmax(sizes[candidates])])
     # Closest: a low percentile of the range, robust to a few stray points.
-    c = cloud.camera_center
+    c, (X, Y, Z) = cloud.camera_center, cloud.xyz
     near = []
     for k in candidates:
         idx = np.flatnonzero(labels == k)
-        d2 = np.square(np.take(cloud.points[:, 0], idx) - c[0])
-        d2 += np.square(np.take(cloud.points[:, 1], idx) - c[1])
-        d2 += np.square(np.take(cloud.points[:, 2], idx) - c[2])
+        d2 = np.square(np.take(X, idx) - c[0])
+        d2 += np.square(np.take(Y, idx) - c[1])
+        d2 += np.square(np.take(Z, idx) - c[2])
         near.append(float(np.percentile(np.sqrt(d2), 5.0)))
     return int(candidates[int(np.argmin(near))])
 
@@ -210,7 +214,7 @@ def locate_large(
     Raises:
         LocateError: if no cluster is big enough.
     """
-    labels = cluster_points(cloud.points, eps_m=eps_m, min_points=min_points, voxel_m=voxel_m)
+    labels = _cluster_xyz(cloud.xyz, eps_m, min_points, voxel_m)
     sizes = _cluster_stats(labels)
     return _result(
         cloud, labels, sizes, _choose(cloud, labels, sizes, "closest", min_cluster_points)

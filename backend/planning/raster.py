@@ -113,7 +113,7 @@ def _lines_from_region(
     # neighbours means the line left the region (a hole) between them.
     hole_count = np.cumsum(~reg, axis=1, dtype=np.int32).ravel()[sel]
     pts = np.take(cloud.points, flat[sel], axis=0)
-    xyz = np.ascontiguousarray(pts.T)
+    xyz = np.take(cloud.xyz, flat[sel], axis=1)
     same_line = key[1:] == key[:-1]
     step = np.diff(xyz, axis=1)
     jump = np.sqrt(np.einsum("kn,kn->n", step, step)) > jump_m
@@ -318,29 +318,38 @@ class _LineSet:
 
     def _window(self, j: NDArray[np.intp], g: NDArray[np.intp], up2: F64) -> NDArray[np.intp]:
         """(n, 2) first and last index of the points of lines j (n,) that may be
-        nearer to points g (n,) than sqrt(up2): those whose pixel rays pass nearer."""
+        nearer to points g (n,) than sqrt(up2): those whose pixel rays pass nearer.
+
+        In the plane of line j's ray fan, with a's in-plane polar angle θ and radius
+        ρ and its distance h from the plane, a ray at angle φ passes at
+        sqrt(h² + ρ²·sin²(φ - θ)) (|φ - θ| <= 90°): the rays nearer than D lie within
+        θ ± asin(sqrt(D² - h²)/ρ), an along interval, padded by a pixel each way.
+        """
         F = self._fan[j]
-        w = np.stack([self._X[g], self._Y[g], self._Z[g]], axis=1) - self._c
-        a1 = np.einsum("nk,nk->n", w, F[:, 0:3])
-        a2 = np.einsum("nk,nk->n", w, F[:, 3:6])
-        h2 = np.square(np.einsum("nk,nk->n", w, F[:, 6:9]))
+        wx, wy, wz = self._X[g] - self._c[0], self._Y[g] - self._c[1], self._Z[g] - self._c[2]
+        a1 = wx * F[:, 0] + wy * F[:, 1] + wz * F[:, 2]  # along e1 (sin θ·ρ)
+        a2 = wx * F[:, 3] + wy * F[:, 4] + wz * F[:, 5]  # along e2 (cos θ·ρ)
+        h = wx * F[:, 6] + wy * F[:, 7] + wz * F[:, 8]
         rho2 = a1 * a1 + a2 * a2
         lim = np.sqrt(up2) * (1 + 1e-9) + self._slack[j] + 1e-12
-        half = np.arcsin(np.sqrt(np.clip((lim * lim - h2) / np.maximum(rho2, 1e-300), 0, 1)))
-        theta = np.arctan2(a1, a2)
-        p0, q, vlen = F[:, 9], F[:, 10], F[:, 11]
-        with np.errstate(over="ignore", invalid="ignore"):
-            t = q[:, None] * np.tan(theta[:, None] + np.stack([-half, half], 1)) - p0[:, None]
-            t /= vlen[:, None]
-        t[:, 0] = np.where(theta - half <= -np.pi / 2, -np.inf, t[:, 0])
-        t[:, 1] = np.where(theta + half >= np.pi / 2, np.inf, t[:, 1])
-        whole = ~np.isfinite(lim) | (rho2 + h2 < lim * lim)  # a next to the camera
-        t[whole] = (-np.inf, np.inf)
+        lim2 = lim * lim
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            sh = np.sqrt(np.clip((lim2 - h * h) / rho2, 0.0, 1.0))  # sin of the half-width
+            ch = np.sqrt(1.0 - sh * sh)
+            p0, q, vlen = F[:, 9], F[:, 10], F[:, 11]
+            den = a2 * ch - a1 * sh  # cos(θ + half)·ρ: <= 0 past the fan's edge
+            t_hi = np.where(den > 0, (q * (a1 * ch + a2 * sh) / den - p0) / vlen, np.inf)
+            den = a2 * ch + a1 * sh  # cos(θ - half)·ρ
+            t_lo = np.where(den > 0, (q * (a1 * ch - a2 * sh) / den - p0) / vlen, -np.inf)
+        # Whole line: no finite bound, a point behind the fan's half-plane or next to
+        # the camera (every ray passes nearer than D).
+        whole = ~np.isfinite(lim) | ~(a2 > 0) | (rho2 + h * h < lim2)
+        t_lo[whole], t_hi[whole] = -np.inf, np.inf
         top = self._length - 1
-        lo = self._at(j, np.clip(np.ceil(t[:, 0] - 1) - 1, 0, top).astype(np.intp))
-        lo += self._along[lo] < t[:, 0] - 1
-        hi = self._at(j, np.clip(np.floor(t[:, 1] + 1), 0, top).astype(np.intp))
-        empty = (lo > hi) | (self._along[hi] > t[:, 1] + 1)
+        lo = self._at(j, np.clip(np.ceil(t_lo - 1) - 1, 0, top).astype(np.intp))
+        lo += self._along[lo] < t_lo - 1
+        hi = self._at(j, np.clip(np.floor(t_hi + 1), 0, top).astype(np.intp))
+        empty = (lo > hi) | (self._along[hi] > t_hi + 1)
         lo[empty], hi[empty] = self._start[j][empty], self._start[j + 1][empty] - 1
         return np.stack([lo, hi], axis=1)
 
