@@ -139,8 +139,11 @@ def backproject(
             raise PerceptionError(f"mask must have shape {Z.shape}, got {mask.shape}")
         valid &= mask
     flat = np.flatnonzero(valid)
-    z = Z.ravel()[flat].astype(np.float64)
-    v, u = np.divmod(flat, W)
+    z = Z[valid].astype(np.float64)
+    # Rows of the points from the count per image row (much cheaper than a division).
+    per_row = np.count_nonzero(valid, axis=1)
+    v = np.repeat(np.arange(H), per_row)
+    u = flat - v * W
     # x = (u - cx - s·(v - cy)/fy)/fx · z and y = (v - cy)/fy · z, from per-column and
     # per-row tables (the same operations, so the same bits, as the per-pixel formula).
     fx, fy, cx, cy, skew = Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2], Km[0, 1]
@@ -149,7 +152,7 @@ def backproject(
     else:
         x = (np.take(np.arange(W) - cx, u) - np.take(skew * (np.arange(H) - cy) / fy, v)) / fx
         x *= z
-    y = np.take((np.arange(H) - cy) / fy, v) * z
+    y = np.repeat((np.arange(H) - cy) / fy, per_row) * z
     # Written out rather than a (N, 3) @ (3, 3) matmul: a threaded BLAS call on a tall,
     # thin product is slower than three fused multiply-adds on a busy machine. Each
     # coordinate is made as a contiguous row, in reused buffers; the rows are kept as
@@ -164,10 +167,9 @@ def backproject(
         row += np.multiply(z, R[k, 2], out=tmp)
         row += t[k]
     points = np.ascontiguousarray(xyz.T)
-    index = np.full(H * W, -1, dtype=np.int32)
-    index[flat] = np.arange(flat.size, dtype=np.int32)
-    pixels = np.empty((flat.size, 2), dtype=np.int32)
-    pixels[:, 0], pixels[:, 1] = u, v
+    valid_flat = valid.ravel()
+    index = np.where(valid_flat, np.cumsum(valid_flat, dtype=np.int32) - 1, np.int32(-1))
+    pixels = np.stack([u.astype(np.int32), v.astype(np.int32)], axis=1)
     # A few roundings of metre-sized numbers per coordinate: ~1e-15 m; bound it far above.
     depth_max = float(z.max()) if z.size else 0.0
     cloud = PixelCloud(

@@ -112,8 +112,8 @@ def _lines_from_region(
     # Pixels outside the region passed so far on the line: a change between two
     # neighbours means the line left the region (a hole) between them.
     hole_count = np.cumsum(~reg, axis=1, dtype=np.int32).ravel()[sel]
-    pts = np.take(cloud.points, flat[sel], axis=0)
     xyz = np.take(cloud.xyz, flat[sel], axis=1)
+    pts = xyz.T  # (N, 3) view; each line's points are a slice of it
     same_line = key[1:] == key[:-1]
     step = np.diff(xyz, axis=1)
     jump = np.sqrt(np.einsum("kn,kn->n", step, step)) > jump_m
@@ -266,8 +266,9 @@ class _LineSet:
         # Flat line-major pixel grid of the point at that pixel or, where there is
         # none, the nearest one before it in raster order; clamped to a line's first
         # point (`_at`), every look-up gives a point of that line.
-        ff = np.full(grid[0] * grid[1], -1, dtype=np.intp)
-        ff[pixel] = np.arange(pixel.size)
+        kind = np.int32 if pixel.size < 2**31 else np.int64
+        ff = np.full(grid[0] * grid[1], -1, dtype=kind)
+        ff[pixel] = np.arange(pixel.size, dtype=kind)
         self._ff = np.maximum.accumulate(ff)
         self._row = np.array([int(L.key) * grid[1] for L in lines], dtype=np.intp)
         # Run ends and each point's run range along the line (as _Line.run_bounds).

@@ -172,3 +172,30 @@ def test_line_selection_decides_like_line_gap(hull_case: HullCase, perturb_m: fl
             assert got.tolist() == want
             decided += len(js)
         assert decided > 100
+
+
+def test_windowed_nearest_neighbour_is_exact(hull_case: HullCase) -> None:
+    """The ray-window search finds each point's nearest neighbour on another line, as
+    a k-d tree does, and the same overhang flag as the full rule, rows and columns."""
+    from backend.planning.raster import _lines_from_region
+
+    rng = np.random.default_rng(5)
+    region = hull_case.roi.mask(1280, 720)
+    for direction in ("rows", "cols"):
+        ls = _lines_from_region(hull_case.cloud, region, direction, 0.02)
+        n = len(ls.lines)
+        i = rng.integers(0, n, 400)
+        j = np.clip(i + rng.integers(-40, 41, 400), 0, n - 1)
+        g = ls._start[i] + (rng.random(400) * np.diff(ls._start)[i]).astype(np.intp)
+        up2 = ls._dist2(ls._at(j, ls._col[g]), ls._X[g], ls._Y[g], ls._Z[g])
+        d, over = ls._nearest(j, g, up2)
+        for k in range(400):
+            B = ls.lines[j[k]]
+            dt, kk = B.tree.query([ls._X[g[k]], ls._Y[g[k]], ls._Z[g[k]]])
+            end, lo, hi = B.run_bounds()
+            al = ls._along[g[k]]
+            assert abs(d[k] - dt) <= 1e-12
+            assert over[k] == (end[kk] and (al < lo[kk] - 0.5 or al > hi[kk] + 0.5))
+        win = ls._window(j, g, up2)
+        assert np.mean(win[:, 1] - win[:, 0] + 1) < 0.05 * np.mean(np.diff(ls._start))
+        assert over.any()  # some points overhang the other line
