@@ -50,9 +50,15 @@ _DENSE_CELLS = 1 << 23
 by sorting the keys."""
 
 
-def _voxel_groups(xyz: F64, voxel_m: float) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
+_Grid = tuple[NDArray[np.intp], tuple[int, int, int]]
+
+
+def _voxel_groups(
+    xyz: F64, voxel_m: float
+) -> tuple[NDArray[np.intp], NDArray[np.int64], _Grid | None]:
     """Voxels of points (3, N): each point's voxel number (voxels in the order of
-    their key, as ``np.unique`` numbers them) and the points in each voxel."""
+    their key, as ``np.unique`` numbers them), the points in each voxel and, for a
+    dense grid, each voxel's key and the grid's dimensions."""
     ijk = [np.floor(c / voxel_m).astype(np.int64) for c in xyz]
     for c in ijk:
         c -= c.min()
@@ -62,14 +68,15 @@ def _voxel_groups(xyz: F64, voxel_m: float) -> tuple[NDArray[np.intp], NDArray[n
     cells = dims[0] * dims[1] * dims[2]
     if cells > _DENSE_CELLS:
         _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-        return inverse, counts
+        return inverse, counts, None
     occupied = np.zeros(cells, dtype=bool)
     occupied[keys] = True
     uniq = np.flatnonzero(occupied)
     number = np.empty(cells, dtype=np.intp)
     number[uniq] = np.arange(uniq.size)
     inverse = number[keys]
-    return inverse, np.bincount(inverse, minlength=uniq.size)
+    grid = (uniq, (dims[0], dims[1], dims[2]))
+    return inverse, np.bincount(inverse, minlength=uniq.size), grid
 
 
 def dbscan(points: F64, eps: float, min_points: int) -> NDArray[np.int32]:
@@ -86,8 +93,12 @@ def dbscan(points: F64, eps: float, min_points: int) -> NDArray[np.int32]:
         eps: Neighbourhood radius [m] (strict).
         min_points: Neighbours (itself included) that make a point core.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    return _dbscan(points, eps, min_points, None)
+
+
+def _dbscan(points: F64, eps: float, min_points: int, grid: _Grid | None) -> NDArray[np.int32]:
+    """:func:`dbscan`; with ``grid``, point m lies in the voxel of key ``grid[0][m]``
+    and face-adjacent voxels are nearer than ``eps``, which links them for free."""
     from scipy.spatial import cKDTree
 
     M = points.shape[0]
@@ -102,9 +113,7 @@ def dbscan(points: F64, eps: float, min_points: int) -> NDArray[np.int32]:
     core_idx = np.flatnonzero(core)
     if core_idx.size == 0:
         return labels
-    both = core[i] & core[j]
-    graph = coo_matrix((np.ones(int(both.sum()), dtype=np.int8), (i[both], j[both])), (M, M))
-    _, comp = connected_components(graph, directed=False)
+    comp = _core_components(M, i, j, core, grid)
     # Number the components that hold core points by their lowest core point.
     roots, first = np.unique(comp[core_idx], return_index=True)
     rank = np.empty(int(comp.max()) + 1, dtype=np.int32)
@@ -120,6 +129,32 @@ def dbscan(points: F64, eps: float, min_points: int) -> NDArray[np.int32]:
     hit = lowest < none
     labels[hit] = lowest[hit]
     return labels
+
+
+def _core_components(
+    M: int, i: NDArray[np.intp], j: NDArray[np.intp], core: NDArray[np.bool_], grid: _Grid | None
+) -> NDArray[np.intp]:
+    """(M,) connected component of each core point over the core-core pairs (i, j)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    both = core[i] & core[j]
+    a, b, n = i[both], j[both], M
+    if grid is not None:
+        # Face-adjacent core voxels: their components on the dense grid (6-connected
+        # labelling), then only the pairs that join two of those are a graph.
+        from scipy import ndimage
+
+        uniq, dims = grid
+        occupied = np.zeros(dims[0] * dims[1] * dims[2], dtype=bool)
+        occupied[uniq[core]] = True
+        face, n = ndimage.label(occupied.reshape(dims))
+        face6 = face.ravel()[uniq] - 1  # -1 for points that are not core
+        a, b = face6[a], face6[b]
+        a, b = a[a != b], b[a != b]
+    graph = coo_matrix((np.ones(a.size, dtype=np.int8), (a, b)), (n, n))
+    _, comp = connected_components(graph, directed=False)
+    return np.asarray(comp if grid is None else np.where(core, comp[face6], -1))
 
 
 def cluster_points(
@@ -147,10 +182,12 @@ def _cluster_xyz(xyz: F64, eps_m: float, min_points: int, voxel_m: float) -> NDA
         raise LocateError(f"eps_m ({eps_m}) must exceed voxel_m ({voxel_m})")
     if xyz.shape[1] == 0:
         return np.zeros(0, dtype=np.int32)
-    inverse, counts = _voxel_groups(xyz, voxel_m)
+    inverse, counts, grid = _voxel_groups(xyz, voxel_m)
     sums = [np.bincount(inverse, weights=c, minlength=counts.size) for c in xyz]
     centroids = np.stack(sums, axis=1) / counts[:, None]
-    return dbscan(centroids, eps_m, min_points)[inverse]
+    # Centroids of face-adjacent voxels are less than sqrt(6) voxels apart.
+    linked = grid if eps_m >= 2.5 * voxel_m else None
+    return _dbscan(centroids, eps_m, min_points, linked)[inverse]
 
 
 def _cluster_stats(labels: NDArray[np.int32]) -> NDArray[np.int64]:

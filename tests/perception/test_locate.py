@@ -75,3 +75,27 @@ def test_dbscan_gives_open3d_labels(seed: int) -> None:
     got = dbscan(P, eps, min_points)
     assert expected.max() >= 1 and (expected == -1).any()  # several clusters and noise
     assert np.array_equal(got, expected)
+
+
+def test_cluster_points_gives_open3d_labels_on_a_capture() -> None:
+    """Voxel centroids clustered with the face-linked grid shortcut: the labels of
+    Open3D's cluster_dbscan on the same centroids (the part, a post, the floor)."""
+    import open3d as o3d
+
+    from backend.perception.locate import cluster_points
+
+    s = HullScene(post=(1.0, -0.3, 0.05, 0.6))
+    c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
+    P = backproject(c.depth_m, c.K, c.T_base_camera).points
+    for eps, voxel in ((0.03, 0.01), (0.02, 0.005)):
+        got = cluster_points(P, eps_m=eps, min_points=10, voxel_m=voxel)
+        ijk = np.floor(P / voxel).astype(np.int64)
+        _, inverse, counts = np.unique(ijk, axis=0, return_inverse=True, return_counts=True)
+        inverse = inverse.ravel()
+        centroids = np.zeros((counts.size, 3))
+        np.add.at(centroids, inverse, P)
+        centroids /= counts[:, None]
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centroids))
+        want = np.asarray(pc.cluster_dbscan(eps=eps, min_points=10), dtype=np.int32)[inverse]
+        assert got.max() >= 1  # more than one cluster
+        assert np.array_equal(got, want)
