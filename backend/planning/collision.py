@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,11 +36,11 @@ from scipy.spatial import cKDTree
 from backend.robot import UR10E, RobotDescription, ToolCalibration, load_tool_calibration
 
 from .errors import PlanInputError
-from .freespace import FreeSpace
 from .geometry import (
     FLANGE,
     Primitive,
     SphereModel,
+    ball_outside_ball,
     build_sphere_model,
     frame_poses,
     frames_fast,
@@ -153,6 +153,24 @@ def build_distance_field(
     return DistanceField(origin, voxel_m, lower, upper, lo, hi, float(band_m))
 
 
+PATCH_SLAB_M = 0.006
+"""Half thickness [m] of the contacted surface inside the contact patch: cloud points
+in the patch farther than this from the plane through its centre normal to the tool
+axis are obstacles to the tool (curvature at 35 mm from the contact point stays within
+it down to 0.15 m radius, with the camera's noise)."""
+EXACT_CHUNK = 1_000_000
+"""Most point pairs measured at once in the exact stage (bounds its memory)."""
+
+
+class Occupancy(Protocol):
+    """Space held occupied though no cloud point is there (see
+    :class:`backend.planning.environment.UnseenSpace`)."""
+
+    def hits(self, x: ArrayLike, radius: ArrayLike) -> NDArray[np.bool_]:
+        """(...,) True where balls (centres (..., 3) [m], radii (...,) [m]) may reach it."""
+        ...
+
+
 class CollisionResult(NamedTuple):
     """Outcome of a batch check.
 
@@ -191,6 +209,9 @@ class CollisionChecker:
             occupied. ``None``: only the cloud is the environment.
         carve_margin_m: Safety margin to that carved (unseen) space [m]; next to the
             seen surface ``margin_m`` to the cloud still applies.
+        cloud_in_view: ``env_points`` are the points of the depth image ``free_space``
+            holds (its ``clear`` test then bounds the distance to the cloud too, and no
+            distance field is built).
     """
 
     def __init__(
@@ -206,8 +227,9 @@ class CollisionChecker:
         band_m: float = 0.03,
         patch_radius_m: float = 0.035,
         reach_m: float = 1.75,
-        free_space: FreeSpace | None = None,
+        free_space: Occupancy | None = None,
         carve_margin_m: float = 0.0,
+        cloud_in_view: bool = False,
     ) -> None:
         if margin_m < 0 or self_margin_m < 0:
             raise PlanInputError("margins must be >= 0 m", field="margin_m")
@@ -229,16 +251,28 @@ class CollisionChecker:
         dims = ijk.max(axis=0) + 1
         occ = np.zeros(int(np.prod(dims)), dtype=bool)
         occ[(ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]] = True
-        cells = np.stack(np.unravel_index(np.flatnonzero(occ), tuple(dims)), axis=1) + base
+        cell_ids = np.flatnonzero(occ)
+        cells = np.stack(np.unravel_index(cell_ids, tuple(dims)), axis=1) + base
         self.exact_points = (cells + 0.5) * exact_voxel_m
         self.exact_slack = SQRT3_2 * exact_voxel_m
+        # the cloud's own points grouped by voxel: the last stage measures to them
+        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+        order = np.argsort(key, kind="stable")
+        self.points = P[order]
+        bounds = np.searchsorted(key[order], np.r_[cell_ids, cell_ids[-1] + 1])
+        self._voxel_start: NDArray[np.int64] = np.asarray(bounds, dtype=np.int64)
+        vs = self._voxel_start
+        self._voxel_mean = np.add.reduceat(self.points, vs[:-1], axis=0) / np.diff(vs)[:, None]
         self._tree = cKDTree(self.exact_points)
         m = self.model
-        # Far from the cloud the bounds come from the box; pad the grid for the cover spheres.
-        pad = float(m.radius.max()) + margin_m + self.exact_slack + 2 * voxel_m
-        self.field = build_distance_field(
-            self.exact_points, voxel_m=voxel_m, pad_m=pad, band_m=band_m, tree=self._tree
-        )
+        self._image_mode = bool(cloud_in_view) and hasattr(free_space, "clear")
+        self.field: DistanceField | None = None
+        if not self._image_mode:
+            # far from the cloud the bounds come from the box; pad for the cover spheres
+            pad = float(m.radius.max()) + margin_m + self.exact_slack + 2 * voxel_m
+            self.field = build_distance_field(
+                self.exact_points, voxel_m=voxel_m, pad_m=pad, band_m=band_m, tree=self._tree
+            )
         self._fcl: Any = None
         prims_ = m.primitives
         # The base link never moves: whatever it stands on (floor, pedestal) it touches in
@@ -246,6 +280,9 @@ class CollisionChecker:
         self._tool_prims = np.array([p.is_tool for p in prims_])
         self._arm_prims = np.array([not p.is_tool and p.frame != 0 for p in prims_])
         self._env_prims = np.array([p.frame != 0 for p in prims_])
+        # bodies the unseen-space policy does not test (the robot's own zone)
+        exempt = int(getattr(free_space, "exempt_frames", -1))
+        self._carve_prims = np.array([p.frame > exempt for p in prims_])
         self._prim_spheres = [np.nonzero((m.prim == k) & ~m.contact)[0] for k in range(len(prims_))]
         self._patch_spheres = [
             np.nonzero((m.prim == k) & m.contact)[0] if m.contact[m.prim == k].any() else s_
@@ -319,6 +356,27 @@ class CollisionChecker:
         return out
 
     # -- environment ------------------------------------------------------------------
+    def _clear(self, x: F64, r: F64) -> NDArray[np.bool_]:
+        """(...,) True where balls (centres (..., 3), radii (...,)) are certainly farther
+        than the margin from the cloud and clear of space the policy holds occupied.
+
+        With the capture's depth image (``cloud_in_view``) one image test of the ball
+        grown by the margin settles both: in front of every depth of its footprint it
+        holds no cloud point. Otherwise the cloud's distance field, then the policy.
+        """
+        fs = self.free_space
+        if self._image_mode:
+            return np.asarray(fs.clear(x, r, self.margin_m))  # type: ignore[union-attr]
+        assert self.field is not None
+        lb, _ = self.field.bounds(x)
+        ok = np.asarray(lb > r + self.margin_m + self.exact_slack)
+        if fs is not None and ok.any():
+            flat = ok.reshape(-1)
+            i = np.nonzero(flat)[0]
+            xs = np.asarray(x).reshape(-1, 3)[i]
+            flat[i] = ~fs.hits(xs, np.asarray(r).reshape(-1)[i] + self.carve_margin_m)
+        return ok
+
     def _env(
         self,
         T: F64,
@@ -326,90 +384,151 @@ class CollisionChecker:
         patch: F64 | None,
         bc_all: F64 | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+        """Bodies ``prim_mask`` against the cloud and the unseen-space policy; tool bodies
+        also against the points of the contact patch off its surface
+        (:meth:`_patch_intruders`)."""
+        collides, body = self._env_cloud(T, prim_mask, patch, bc_all)
+        if patch is not None and self.patch_radius_m > 0 and (prim_mask & self._tool_prims).any():
+            self._patch_intruders(T, prim_mask & self._tool_prims, patch, collides, body)
+        return collides, body
+
+    def _patch_intruders(
+        self,
+        T: F64,
+        tool_mask: NDArray[np.bool_],
+        patch: F64,
+        collides: NDArray[np.bool_],
+        body: NDArray[np.int64],
+    ) -> None:
+        """Tool bodies against the cloud's points inside the contact patch that are not
+        on the contacted surface: farther than ``PATCH_SLAB_M`` from the plane through
+        the patch centre normal to the tool's axis (a table seen through a hole next to
+        the contact point, a step, the floor). Sets ``collides``/``body`` in place.
+
+        The cloud is taken as the means of its points per exact voxel (3 mm) here: the
+        camera's noise on a glossy surface (σ up to ~5 mm) would otherwise put single
+        points of the contacted surface off it; the mean of a voxel of a surface lies
+        on it to σ/√n."""
+        live = np.nonzero(~collides)[0]
+        if live.size == 0:
+            return
+        R = self.patch_radius_m
+        w = patch[live]
+        n = T[FLANGE][live, :, :3] @ self.tool.T_flange_tcp[:3, 2]  # (L, 3) tool axes
+        nb = self._tree.query_ball_point(w, R + self.exact_slack, workers=WORKERS)
+        lens = np.fromiter((len(x) for x in nb), dtype=np.int64, count=len(nb))
+        if lens.sum() == 0:
+            return
+        vox = np.fromiter(itertools.chain.from_iterable(nb), dtype=np.int64, count=int(lens.sum()))
+        row = np.repeat(np.arange(live.size), lens)
+        P = self._voxel_mean[vox]
+        d = P - w[row]
+        keep = (np.einsum("ij,ij->i", d, d) <= R * R) & (
+            np.abs(np.einsum("ij,ij->i", d, n[row])) > PATCH_SLAB_M
+        )
+        if not keep.any():
+            return
+        row, P = row[keep], P[keep]
+        for k in np.nonzero(tool_mask)[0]:
+            owner = np.full(live.size, k)
+            Tp = self._prim_pose(T, live, owner)
+            hit = np.unique(row[self._prim_distance(Tp, owner, row, P) <= self.margin_m])
+            hit = hit[~collides[live[hit]]]
+            collides[live[hit]] = True
+            body[live[hit]] = k
+
+    def _env_cloud(
+        self,
+        T: F64,
+        prim_mask: NDArray[np.bool_],
+        patch: F64 | None,
+        bc_all: F64 | None = None,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+        """Bodies ``prim_mask`` against the cloud and the unseen-space policy.
+
+        Args:
+            T: (8, N, 3, 4) frame poses.
+            prim_mask: (P,) bodies to test.
+            patch: (N, 3) contact points (tool bodies ignore the cloud near them) or None.
+            bc_all: (N, P, 3) bounding-sphere centres of all bodies, if already known.
+
+        Returns:
+            ``(collides (N,), body (N,))``, body −1 where free.
+        """
         m = self.model
         n = T.shape[1]
         prims = np.nonzero(prim_mask)[0]
-        slack = self.exact_slack
-        margin = self.margin_m + slack
         bc = bc_all[:, prims] if bc_all is not None else self._bound_centres(T, prims)
-        lb1, _ = self.field.bounds(bc)
-        doubt = lb1 <= m.bound_radius[prims] + margin
-        fs = self.free_space
-        carve: NDArray[np.bool_] | None = None
-        if fs is not None:
-            # stage 0: bounding spheres against the space behind the observed depth
-            carve = fs.hits(bc, m.bound_radius[prims] + self.carve_margin_m)
-            doubt |= carve
-        use_patch = patch is not None and self.patch_radius_m > 0
         collides = np.zeros(n, dtype=bool)
         body = np.full(n, -1, dtype=np.int64)
+        # stage 1: each body's bounding sphere; a clear one needs nothing more
+        radii = np.broadcast_to(m.bound_radius[prims], bc.shape[:2])
+        doubt = ~self._clear(bc, radii)
         if not doubt.any():
             return collides, body
         self.stats["stage2"] += int(doubt.any(axis=1).sum())
-        # stage 2: the cover spheres of every (configuration, primitive) in doubt
-        cand: list[tuple[Any, ...]] = []
+        fs = self.free_space
+        use_patch = patch is not None and self.patch_radius_m > 0
+        pad = self.margin_m + self.exact_slack
+        # stage 2: the cover spheres of every (configuration, body) in doubt
+        found: list[tuple[NDArray[np.int64], NDArray[np.int64], F64, F64, F64, NDArray[np.bool_]]]
+        found = []
         for col in np.nonzero(doubt.any(axis=0))[0]:
             k = int(prims[col])
             rows = np.nonzero(doubt[:, col] & ~collides)[0]
             if rows.size == 0:
                 continue
-            patched = use_patch and m.primitives[k].is_tool
+            patched = use_patch and bool(self._tool_prims[k])
             sph = self._patch_spheres[k] if patched else self._prim_spheres[k]
-            c = points_in_frame(T[self._prim_frame[k]][rows], m.center_local[sph])  # (r, s, 3)
-            lb, ub = self.field.bounds(c)
-            reach = m.radius[sph] + margin
-            flag = lb <= reach
-            if carve is not None and fs is not None and carve[rows, col].any():
-                # a cover sphere reaching behind the observed surface: collision (tool
-                # spheres next to the contact patch: the part of their reach outside it)
-                if patched:
-                    assert patch is not None
-                    cc_ = c.reshape(-1, 3)
-                    rr_ = np.broadcast_to(m.radius[sph] + self.carve_margin_m, c.shape[:2]).reshape(
-                        -1
-                    )
-                    ww = np.repeat(patch[rows], sph.size, axis=0)
-                    qc_, qr_, empty_ = self._crescent(cc_, rr_, ww)
-                    hit_c: NDArray[np.bool_] = np.asarray(fs.hits(qc_, qr_) & ~empty_).reshape(
-                        c.shape[:2]
-                    )
-                else:
-                    hit_c = fs.hits(c, m.radius[sph] + self.carve_margin_m)
-                hit_r: NDArray[np.bool_] = np.asarray(hit_c.any(axis=1))
-                collides[rows[hit_r]] = True
-                body[rows[hit_r]] = k
-                flag &= ~hit_r[:, None]
-                self.stats["carved"] += int(hit_r.sum())
-            if not patched:
-                # a cloud point inside the primitive's inner ball: certain collision
-                sure: NDArray[np.bool_] = np.any(
-                    ub + slack <= m.inner_radius[sph] + self.margin_m, axis=1
-                )
-                collides[rows[sure]] = True
-                body[rows[sure]] = k
-                flag &= ~sure[:, None]
-            ri, si = np.nonzero(flag)
-            if ri.size == 0:
-                continue
-            cc, rr = c[ri, si], reach[si]
-            qc, qr = cc, rr
+            c = points_in_frame(T[self._prim_frame[k]][rows], m.center_local[sph])
+            shape = c.shape[:2]  # (rows, spheres)
+            cf = c.reshape(-1, 3)
+            rad = np.tile(m.radius[sph], rows.size)
+            carve_empty: NDArray[np.bool_] | None = None
             if patched:
                 assert patch is not None
-                qc, qr, empty = self._crescent(cc, rr, patch[rows[ri]])
-                keep = ~empty & (self.field.bounds(qc)[0] <= qr)
-                ri, si, cc, qc, qr = ri[keep], si[keep], cc[keep], qc[keep], qr[keep]
-            cand.append((rows[ri], sph[si], cc, lb[ri, si], qc, qr, np.full(ri.size, patched)))
-        if not cand:
+                w = np.repeat(patch[rows], sph.size, axis=0)
+                # what each sphere reaches outside the contact patch, margin included
+                qc, qr, empty = ball_outside_ball(cf, rad + pad, w, self.patch_radius_m)
+                open_ = ~empty
+                i = np.nonzero(open_)[0]
+                open_[i] = ~self._clear(qc[i], np.maximum(qr[i] - pad, 0.0))
+                carve_c, carve_r, carve_empty = ball_outside_ball(
+                    cf, rad + self.carve_margin_m, w, self.patch_radius_m
+                )
+            else:
+                qc, qr = cf, rad + pad
+                open_ = ~self._clear(cf, rad)
+                carve_c, carve_r = cf, rad + self.carve_margin_m
+            if fs is not None and self._carve_prims[k] and open_.any():
+                # a cover sphere reaching space the policy holds occupied: a collision
+                i = np.nonzero(open_)[0]
+                if carve_empty is not None:
+                    i = i[~carve_empty[i]]
+                hit = np.zeros(cf.shape[0], dtype=bool)
+                hit[i] = fs.hits(carve_c[i], carve_r[i])
+                hit_r = hit.reshape(shape).any(axis=1)
+                collides[rows[hit_r]] = True
+                body[rows[hit_r]] = k
+                self.stats["carved"] += int(hit_r.sum())
+                open_ &= ~np.repeat(hit_r, sph.size)
+            f = np.nonzero(open_)[0]
+            if f.size:
+                ri = f // sph.size
+                found.append(
+                    (rows[ri], sph[f % sph.size], cf[f], qc[f], qr[f], np.full(f.size, patched))
+                )
+        if not found:
             return collides, body
-        ci, sph, c, lb, qc, qr, tp = (np.concatenate(x) for x in zip(*cand, strict=True))
+        ci, sph, c, qc, qr, tp = (np.concatenate(x) for x in zip(*found, strict=True))
         keep = ~collides[ci]
-        ci, sph, c, lb, qc, qr, tp = (x[keep] for x in (ci, sph, c, lb, qc, qr, tp))
+        ci, sph, c, qc, qr, tp = (x[keep] for x in (ci, sph, c, qc, qr, tp))
         if ci.size == 0:
             return collides, body
-        # stage 3a: the exact nearest cloud point of every sphere in doubt at once (for
-        # tool spheres next to the contact patch: of the part of their reach outside it)
+        # stage 3a: the nearest cloud voxel of every sphere in doubt at once (for tool
+        # spheres next to the contact patch: of the part of their reach outside it)
         self.stats["stage3_spheres"] += int(ci.size)
-        r = m.radius[sph]
+        slack = self.exact_slack
         d, _ = self._tree.query(qc, k=1, distance_upper_bound=float(qr.max()), workers=WORKERS)
         owner = m.prim[sph]
         in_reach = d <= qr
@@ -417,45 +536,23 @@ class CollisionChecker:
         collides[ci[sure]] = True
         body[ci[sure]] = owner[sure]
         sel = in_reach & ~sure & ~collides[ci]
-        ci, sph, c, r, lb = ci[sel], sph[sel], c[sel], r[sel], lb[sel]
-        if ci.size == 0:
+        if not sel.any():
             return collides, body
-        # stage 3b: exact distances from nearby cloud points to the primitive itself, the
-        # most doubtful sphere of every configuration first so that most collisions
-        # are settled before the rest of their spheres are looked at.
+        lb = d[sel] - qr[sel]
+        ci, sph, c = ci[sel], sph[sel], c[sel]
+        r = m.radius[sph]
+        # stage 3b: exact distances from the cloud's points near them to the body itself,
+        # the sphere nearest the cloud of every configuration first so that most
+        # collisions are settled before the rest of their spheres are looked at
         order = np.lexsort((lb, ci))
         ci, sph, c, r = ci[order], sph[order], c[order], r[order]
         first = np.r_[0, np.nonzero(np.diff(ci))[0] + 1]
         rank = np.arange(ci.size) - np.repeat(first, np.diff(np.r_[first, ci.size]))
         for k in range(int(rank.max()) + 1):
-            sel = (rank == k) & ~collides[ci]
-            if not sel.any():
-                continue
-            self._exact(T, ci[sel], sph[sel], c[sel], r[sel], patch, collides, body)
+            s_ = (rank == k) & ~collides[ci]
+            if s_.any():
+                self._exact(T, ci[s_], sph[s_], c[s_], r[s_], patch, collides, body)
         return collides, body
-
-    def _crescent(self, c: F64, reach: F64, w: F64) -> tuple[F64, F64, NDArray[np.bool_]]:
-        """A ball containing the part of B(c, reach) outside the patch ball about w.
-
-        The part of B(c, ρ) outside the patch ball B(w, ρ_p) lies in the cap of B(c, ρ)
-        beyond the plane of the two spheres' intersection circle; when that plane is on
-        the far side of c the cap is inside the ball about the circle's centre with the
-        circle's radius, smaller than ρ and farther from the patch.
-
-        Returns:
-            Centres (K, 3), radii (K,), and (K,) True where B(c, ρ) lies inside the patch
-            (nothing outside it to test).
-        """
-        rp = self.patch_radius_m
-        v = c - w
-        a = np.sqrt(np.einsum("ij,ij->i", v, v))
-        a_ = np.maximum(a, 1e-12)
-        x0 = (a * a + rp * rp - reach * reach) / (2.0 * a_)
-        h2 = rp * rp - x0 * x0
-        cap = (x0 >= a) & (h2 > 0) & (a > 1e-9)
-        centre = np.where(cap[:, None], w + (x0 / a_)[:, None] * v, c)
-        rad = np.where(cap, np.sqrt(np.maximum(h2, 0.0)), reach)
-        return centre, rad, a + reach <= rp
 
     def _exact(
         self,
@@ -478,18 +575,40 @@ class CollisionChecker:
         flat = np.fromiter(
             itertools.chain.from_iterable(nbrs), dtype=np.int64, count=int(lens.sum())
         )
-        pair = np.repeat(np.arange(ci.size), lens)
+        # every cloud point of the voxels found (the voxel centres' slack is gone here),
+        # in chunks of whole spheres of at most EXACT_CHUNK point pairs
+        vs = self._voxel_start
+        cnt = vs[flat + 1] - vs[flat]
+        sph_of = np.repeat(np.arange(ci.size), lens)
+        per_sphere = np.bincount(sph_of, weights=cnt, minlength=ci.size).astype(np.int64)
+        voxel_end = np.cumsum(lens)
+        pair_end = np.cumsum(per_sphere)
         owner = m.prim[spheres]
-        pts = self.exact_points[flat]
-        d = self._prim_distance(T, ci, owner, pair, pts)
-        if patch is not None and self.patch_radius_m > 0:
-            tool = self._tool_prims[owner[pair]]
-            in_patch = np.linalg.norm(pts - patch[ci[pair]], axis=1) <= self.patch_radius_m
-            d[tool & in_patch] = np.inf
-        hit = d <= self.margin_m + self.exact_slack
-        hp = pair[hit]
-        collides[ci[hp]] = True
-        body[ci[hp]] = owner[hp]
+        Tp = self._prim_pose(T, ci, owner)
+        a = 0
+        while a < ci.size:
+            b = int(np.searchsorted(pair_end, pair_end[a] - per_sphere[a] + EXACT_CHUNK, "right"))
+            b = max(b, a + 1)
+            live = ~collides[ci[a:b]]
+            if live.any():
+                v0 = int(voxel_end[a] - lens[a])
+                fl, cn = flat[v0 : voxel_end[b - 1]], cnt[v0 : voxel_end[b - 1]]
+                keep = np.repeat(live, lens[a:b])
+                fl, cn = fl[keep], cn[keep]
+                local_sph = np.nonzero(live)[0] + a
+                pair = np.repeat(np.repeat(local_sph, lens[local_sph]), cn)
+                first = np.repeat(vs[fl], cn)
+                idx = first + np.arange(first.size) - np.repeat(np.cumsum(cn) - cn, cn)
+                pts = self.points[idx]
+                d = self._prim_distance(Tp, owner, pair, pts)
+                if patch is not None and self.patch_radius_m > 0:
+                    tool = self._tool_prims[owner[pair]]
+                    near = np.linalg.norm(pts - patch[ci[pair]], axis=1) <= self.patch_radius_m
+                    d[tool & near] = np.inf
+                hp = pair[d <= self.margin_m]
+                collides[ci[hp]] = True
+                body[ci[hp]] = owner[hp]
+            a = b
 
     def _prim_pose(self, T: F64, ci: NDArray[np.int64], owner: NDArray[np.int64]) -> F64:
         """(K, 3, 4) base-frame poses of primitives ``owner`` in configurations ``ci``."""
@@ -502,16 +621,11 @@ class CollisionChecker:
         return out
 
     def _prim_distance(
-        self,
-        T: F64,
-        ci: NDArray[np.int64],
-        owner: NDArray[np.int64],
-        pair: NDArray[np.int64],
-        pts: F64,
+        self, Tp: F64, owner: NDArray[np.int64], pair: NDArray[np.int64], pts: F64
     ) -> F64:
-        """Exact distances (F,) from points to the primitive of their (config, sphere) pair."""
+        """Exact distances (F,) from points (F, 3) to the primitive of their sphere
+        ``pair`` (F,), the primitives' poses (K, 3, 4) and owners (K,) given per sphere."""
         g = self._prim_geom
-        Tp = self._prim_pose(T, ci, owner)
         R, t = Tp[pair, :, :3], Tp[pair, :, 3]
         local = np.einsum("fji,fj->fi", R, pts - t)
         o = owner[pair]
