@@ -8,6 +8,7 @@ duration.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import time
@@ -22,15 +23,17 @@ from scipy.spatial import cKDTree
 
 from backend.perception.capture import Capture
 from backend.perception.cloud import PixelCloud, cloud_from_capture
+from backend.perception.depth_filter import fill_surface_gaps, smooth_depth
 from backend.perception.locate import locate_large
 from backend.perception.roi import Roi
 from backend.robot import UR10E, RobotDescription, ToolCalibration, load_tool_calibration
 
 from .approach import Approach, plan_start_approach
+from .cell import CellDescription
 from .collision import CollisionChecker
 from .cspace import CSpacePlan, Rejection, preplan
+from .environment import environment_checker
 from .errors import NoPlanError, PlanInputError
-from .freespace import FreeSpace
 from .motion import SPEED_SCALE
 from .raster import Direction, RasterPath, raster_path
 from .transfers import Transfer
@@ -290,18 +293,28 @@ def estimate_duration(
 
 def _checker(
     cloud: PixelCloud,
+    capture: Capture,
     *,
     tool: ToolCalibration,
     robot: RobotDescription,
     margin_m: float,
     carve: bool,
+    cell: CellDescription | None,
 ) -> CollisionChecker:
-    return CollisionChecker(
-        cloud.points,
+    """The collision checker of a capture under the unseen-space policy
+    (:func:`~backend.planning.environment.environment_checker`): known free is the arm's
+    own way to the capture configuration."""
+    path = capture.joint_path_to_capture
+    if path is None and capture.joint_positions is not None:
+        path = np.asarray(capture.joint_positions, dtype=np.float64)[None]
+    return environment_checker(
+        cloud,
+        known_free_path=path,
+        cell=cell,
         tool=tool,
         robot=robot,
         margin_m=margin_m,
-        free_space=FreeSpace.from_cloud(cloud) if carve else None,
+        carve=carve,
     )
 
 
@@ -325,6 +338,7 @@ def make_plan(
     progress: Progress | None = None,
     carve: bool = True,
     execution: ExecutionModel | None = None,
+    cell: CellDescription | None = None,
 ) -> Plan:
     """Plan a raster scan of the operator's region of a capture.
 
@@ -350,10 +364,13 @@ def make_plan(
         seed: Seed of the planner's randomness.
         robot: Arm description.
         progress: Called with (fraction done, stage name).
-        carve: Treat the space behind the observed depth (and past the image's edge)
-            as occupied (:class:`~backend.planning.freespace.FreeSpace`); ``False``:
+        carve: Apply the unseen-space policy of ``cell`` (docs/collision.md): the space
+            behind the observed depth and its continuation past the image's edge is
+            occupied, the arm's way to the capture and declared zones free; ``False``:
             only the cloud is the environment.
         execution: What the duration estimate assumes of the executor.
+        cell: The station's cell description (fixtures, free zones, floor); None: the
+            default policy.
 
     Raises:
         PlanInputError: for invalid options or a region without surface data.
@@ -375,12 +392,14 @@ def make_plan(
         raise PlanInputError(f"standoff_m must be > 0 m, got {standoff_m}", field="standoff_m")
     t = time.perf_counter()
     say(0.0, "cloud")
-    cloud = cloud_from_capture(capture)
-    t = lap("cloud", t)
     W, H = capture.intrinsics.width, capture.intrinsics.height
     region = roi.mask(W, H)
     if not region.any():
         raise PlanInputError("the region of interest selects no pixel of the image", field="roi")
+    gaps = fill_surface_gaps(smooth_depth(capture.depth_m), capture.rgb, region)
+    capture = dataclasses.replace(capture, depth_m=gaps.depth_m)
+    cloud = cloud_from_capture(capture)
+    t = lap("cloud", t)
     if not cloud.in_mask(region).any():
         raise PlanInputError(
             "the region of interest has no depth data (nothing the camera measured)", field="roi"
@@ -398,7 +417,9 @@ def make_plan(
     raster = raster_path(cloud, region, direction=direction, spacing_m=spacing_m, step_m=step_m)
     t = lap("raster", t)
     say(0.35, "collision model")
-    checker = _checker(cloud, tool=cal, robot=robot, margin_m=margin_m, carve=carve)
+    checker = _checker(
+        cloud, capture, tool=cal, robot=robot, margin_m=margin_m, carve=carve, cell=cell
+    )
     t = lap("collision_model", t)
     say(0.5, "configuration space")
     q_now = capture.joint_positions
@@ -488,6 +509,7 @@ def make_plan(
         "n_transfers": len(cs.transfers),
         "n_reconfigurations": sum(t.kind == "reconfiguration" for t in cs.transfers),
         "planned_fraction": round(region_coverage(cloud, region, points, breaks, aperture), 4),
+        "depth_filled_px": int(gaps.filled.sum()),
         "collision_stats": dict(checker.stats),
         "cspace_stats": {k: round(float(v), 3) for k, v in cs.stats.items()},
         "approach_error": approach_error,
