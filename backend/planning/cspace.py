@@ -44,6 +44,9 @@ F64 = NDArray[np.float64]
 Strategy = Literal["closest", "longest", "shortest"]
 STRATEGIES: tuple[str, ...] = ("closest", "longest", "shortest")
 YAW_ALTERNATIVES: tuple[float, ...] = (np.pi, 0.5 * np.pi, -0.5 * np.pi)
+START_SKIP = 25
+"""Most first waypoints left out, one by one, when no approach reaches any of their
+start configurations."""
 BACKTRACK = 40
 """Waypoints a chain may give back to end where the arm can lift off for a transfer."""
 """Tool yaws [rad] about the normal tried for a waypoint blocked at its planned yaw."""
@@ -56,7 +59,8 @@ class Rejection:
     Attributes:
         index: Waypoint index in the raster path.
         reason: ``unreachable`` (no IK), ``collision`` (every configuration collides) or
-            ``no_transfer`` (free, but no checked transfer reaches it).
+            ``no_transfer`` (free, but no checked transfer, or for the first waypoints no
+            approach, reaches it).
         detail: Human-readable cause (colliding bodies, what was tried).
     """
 
@@ -766,6 +770,7 @@ class _ChainPlanner:
         K = self.T.shape[0]
         pos = 0
         last = -1  # position of the last planned waypoint
+        skipped = 0  # first waypoints left out because no approach reaches them
         while pos < K:
             first_chain = last < 0
             ref = q_current if first_chain else self.path[last]
@@ -789,6 +794,16 @@ class _ChainPlanner:
                     if accept_start is None or accept_start(starts[c], self.T[pos]):
                         chosen = int(c)
                         break
+                if chosen is None and skipped < START_SKIP and pos + 1 < K:
+                    # no approach reaches this waypoint: start the scan at a later one
+                    skipped += 1
+                    self.dropped[pos] = True
+                    self.drop_detail[pos] = (
+                        "no approach from the capture configuration reaches any of its "
+                        "configurations (the scan starts at a later waypoint)"
+                    )
+                    pos += 1
+                    continue
                 if chosen is None:
                     chosen = int(order[0])  # no approach: the plan says so, the scan refuses it
                 self.candidates, self.chosen = cands, chosen
