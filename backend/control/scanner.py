@@ -279,20 +279,27 @@ class ContactScanner:
         return s
 
     def _orientation_rate(self, s: RobotState) -> F64:
-        """ω̂ from the laser plane; with fewer than three plausible returns, hold (zero)
-        unless the tool is more than ``hold_fallback_deg`` off the plan's tool axis."""
+        """ω̂ from the laser plane and the plan's yaw; with fewer than three plausible
+        returns the normal is held unless the tool is more than ``hold_fallback_deg`` off
+        the plan's tool axis.
+
+        The lasers fix the tool axis; the turn about it follows the plan's tool x (the
+        pose the planner checked), so the tool does not drift in yaw along a sweep.
+        """
         R = s.T_base_tcp[:3, :3]
         n_tcp = None if self._laser is None else laser_plane_normal_tcp(self._laser.points_tcp)
         if n_tcp is not None and not self._filter.accept(R @ n_tcp):
             n_tcp = None
         if n_tcp is None:
             n_plan = self._planned_normal()
-            if n_plan is None or angle_between(R[:, 2], -n_plan) <= math.radians(
+            if n_plan is not None and angle_between(R[:, 2], -n_plan) > math.radians(
                 self.cfg.hold_fallback_deg
             ):
-                return np.zeros(3)
-            n_tcp = R.T @ n_plan
-        w = normal_correction(R, n_tcp)
+                n_tcp = R.T @ n_plan
+        w = np.zeros(3) if n_tcp is None else normal_correction(R, n_tcp)
+        w = w + self._yaw_error(R) * R[:, 2]
+        if not w.any():
+            return w
         return damped_angular_velocity(
             w,
             self.timer.mean_s,
@@ -300,6 +307,21 @@ class ContactScanner:
             gain=self.cfg.orientation_gain,
             max_rate_rad_s=self.cfg.max_angular_rate_rad_s,
         )
+
+    def _yaw_error(self, R: F64) -> float:
+        """Turn [rad] about the current tool z from its x to the plan's tool x for the
+        current waypoint. Only for plans whose in-contact steps the planner checked
+        (version 2: continuous yaw along the snake); 0 for others, which hold the yaw."""
+        p = self._plan
+        if p is None or p.tool_poses is None or p.transfers is None or self._wp >= len(p):
+            return 0.0
+        z = R[:, 2]
+        xp = p.tool_poses[self._wp][:3, 0]
+        xp = xp - float(np.dot(xp, z)) * z
+        if float(np.dot(xp, xp)) < 1e-12:
+            return 0.0
+        x = R[:, 0]
+        return math.atan2(float(np.dot(z, np.cross(x, xp))), float(np.dot(x, xp)))
 
     def _planned_normal(self) -> F64 | None:
         """Outward normal (3,) the plan gives for the current waypoint (tool poses first)."""

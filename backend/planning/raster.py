@@ -93,9 +93,15 @@ class RasterPath:
         return int(self.points.shape[0])
 
 
+TRAVEL_HALF_WINDOW = 3
+"""Waypoints on each side whose step directions set a waypoint's tool x."""
+
 def _lines_from_region(
     cloud: PixelCloud, region: NDArray[np.bool_], direction: Direction, jump_m: float
 ) -> _LineSet:
+    """The region's raster lines: the points of each pixel row (column) in the region,
+    ordered along it, in runs split where the line leaves the region or a step is
+    longer than ``jump_m`` [m]."""
     reg = np.asarray(region, dtype=bool)
     if reg.shape != cloud.index.shape:
         raise PerceptionError(f"image mask must have shape {cloud.index.shape}, got {reg.shape}")
@@ -108,7 +114,9 @@ def _lines_from_region(
     sel = np.flatnonzero(flat >= 0)
     if sel.size == 0:
         raise PlanInputError("the region has no valid depth pixel", field="roi")
-    key, along = np.divmod(sel, grid.shape[1])
+    # Line of each point from the count per grid line (much cheaper than a division).
+    key = np.repeat(np.arange(grid.shape[0]), np.count_nonzero(grid >= 0, axis=1))
+    along = sel - key * grid.shape[1]
     # Pixels outside the region passed so far on the line: a change between two
     # neighbours means the line left the region (a hole) between them.
     hole_count = np.cumsum(~reg, axis=1, dtype=np.int32).ravel()[sel]
@@ -788,7 +796,8 @@ def raster_path(
 def _travel_directions(
     P: F64, seg: NDArray[np.int64], cloud: PixelCloud, direction: Direction, line: NDArray[np.int64]
 ) -> F64:
-    """(M, 3) travel direction: to the next waypoint of the segment (last: from previous)."""
+    """(M, 3) travel direction: to the next waypoint of the segment (last: from the
+    previous), averaged over ±``TRAVEL_HALF_WINDOW`` waypoints of the segment."""
     d = np.zeros_like(P)
     fwd = np.r_[seg[1:] == seg[:-1], False]
     bwd = np.r_[False, seg[1:] == seg[:-1]]
@@ -800,4 +809,18 @@ def _travel_directions(
         axis = cloud.T_base_camera[:3, 0 if direction == "rows" else 1]
         sign = np.where(line[single] % 2 == 0, 1.0, -1.0)
         d[single] = sign[:, None] * axis
+    # the mean direction over ±TRAVEL_HALF_WINDOW waypoints of the segment: the step
+    # between two noisy points turns by degrees, the tool should not
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    u = np.divide(d, n, out=np.zeros_like(d), where=n > 0)
+    C = np.vstack([np.zeros((1, 3)), np.cumsum(u, axis=0)])
+    i = np.arange(P.shape[0])
+    starts = np.r_[0, np.nonzero(seg[1:] != seg[:-1])[0] + 1]
+    ends = np.r_[starts[1:], P.shape[0]] - 1
+    which = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, P.shape[0]]))
+    lo = np.maximum(i - TRAVEL_HALF_WINDOW, starts[which])
+    hi = np.minimum(i + TRAVEL_HALF_WINDOW, ends[which])
+    mean = C[hi + 1] - C[lo]
+    ok = np.linalg.norm(mean, axis=1) > 1e-9
+    d[ok] = mean[ok]
     return d

@@ -85,6 +85,16 @@ def test_scan_runs_the_plan_from_the_capture_configuration(
         # the arm passed through every vertex of the transfer's joint path
         for v in np.asarray(t["path"]):
             assert np.abs(q[transfer_rows] - v).max(axis=1).min() < 2e-3
+    # in contact the tool keeps the planned yaw (what the planner checked)
+    scan = stages == 3
+    x = tel["T_base_tcp"][scan, :3, 0]
+    z = tel["T_base_tcp"][scan, :3, 2]
+    xp = np.asarray(doc["tool_poses"])[tel["waypoint"][scan], :3, 0]
+    xp = xp - np.einsum("ij,ij->i", xp, z)[:, None] * z
+    xp /= np.linalg.norm(xp, axis=1, keepdims=True)
+    yaw = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", x, xp), -1.0, 1.0)))
+    print(f"yaw from the plan in contact: p95 {np.percentile(yaw, 95):.2f}°, max {yaw.max():.2f}°")
+    assert yaw.max() < 3.0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] and summary["coverage_fraction"] == 1.0
 

@@ -99,16 +99,37 @@ def test_snake_order_and_tool_frames(raster) -> None:  # type: ignore[no-untyped
     assert np.allclose(T[:, :3, 2], -raster.normals, atol=1e-9)
     steps = np.diff(raster.points, axis=0)
     same = raster.segment[1:] == raster.segment[:-1]
-    # x is the travel direction in the tangent plane
-    cos = np.einsum("ij,ij->i", steps[same], T[:-1][same, :3, 0]) / np.linalg.norm(
-        steps[same], axis=1
+    # x is the line's direction in the tangent plane (its canonical sense: it does not
+    # turn on the snake's turns), averaged over a few waypoints: along the chord of
+    # +-3 waypoints of its segment, and turning little between two
+    from backend.planning.raster import TRAVEL_HALF_WINDOW as h
+
+    i = np.arange(len(raster.points))
+    seg = raster.segment
+    starts = np.r_[0, np.nonzero(seg[1:] != seg[:-1])[0] + 1]
+    which = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, i.size]))
+    ends = np.r_[starts[1:], i.size] - 1
+    chord = (
+        raster.points[np.minimum(i + h, ends[which])]
+        - raster.points[np.maximum(i - h, starts[which])]
     )
-    assert np.all(cos > 0.95)
+    long = np.linalg.norm(chord, axis=1) > 0.02
+    cos = np.abs(np.einsum("ij,ij->i", chord[long], T[long, :3, 0])) / np.linalg.norm(
+        chord[long], axis=1
+    )
+    print(f"tool x vs the chord: min cos {cos.min():.4f}")
+    assert np.all(cos > 0.99)
+    turn = np.einsum("ij,ij->i", T[:-1][same, :3, 0], T[1:][same, :3, 0])
+    print(f"tool x between neighbours: min cos {turn.min():.5f}")
+    assert np.all(turn > 0.995)
     step_len = np.linalg.norm(steps[same], axis=1)
     assert step_len.max() <= 0.0105
-    # successive lines run in opposite directions (boustrophedon)
+    # successive lines run in opposite directions (boustrophedon) while tool x keeps
+    # the lines' canonical sense (no wrist turn at the snake's turns)
+    run = [np.diff(raster.points[raster.line == k][[0, -1]], axis=0)[0] for k in range(3)]
+    assert run[0] @ run[1] < 0 and run[1] @ run[2] < 0
     first = [raster.T_base_tcp[raster.line == k][0, :3, 0] for k in range(3)]
-    assert first[0] @ first[1] < 0 and first[1] @ first[2] < 0
+    assert first[0] @ first[1] > 0 and first[1] @ first[2] > 0
 
 
 def test_padding_fills_a_band_of_dropped_depth(hull_case: HullCase) -> None:
