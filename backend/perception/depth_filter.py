@@ -127,7 +127,8 @@ def fill_surface_gaps(depth_m: F32, rgb: NDArray[np.uint8], mask: Bool) -> Fille
             continue
         c_in = colour[y0:y1, x0:x1][sub].mean(axis=0)
         c_ring = colour[y0:y1, x0:x1][rv].mean(axis=0)
-        if np.linalg.norm(c_in - c_ring) > max(COLOUR_ABS, COLOUR_REL * np.linalg.norm(c_ring)):
+        allowed = max(COLOUR_ABS, COLOUR_REL * float(np.linalg.norm(c_ring)))
+        if float(np.linalg.norm(c_in - c_ring)) > allowed:
             n_refused += 1
             continue
         vv, uu = np.nonzero(rv)

@@ -140,6 +140,14 @@ class UnseenSpace:
         if not self.fixtures.empty and ok.any():
             i = np.nonzero(ok)[0]
             ok[i] = ~self.fixtures.within(P[i], r[i] + margin_m)
+        if (not self.unseen_free or self.below_mount_seen_only) and ok.any():
+            # rule 5 holds out-of-view space occupied: only what is in view is clear
+            i = np.nonzero(ok)[0]
+            need = np.ones(i.size, dtype=bool)
+            if self.unseen_free:
+                need = P[i, 2] - r[i] < self.mount_z_m
+            j = i[need]
+            ok[j] = self.view.in_view(P[j], r[j]) | self.known_free.contains(P[j], r[j])
         return ok.reshape(shape)
 
     def _unseen(self, P: F64, r: F64) -> Bool:

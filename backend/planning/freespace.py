@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import uniform_filter1d
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from backend.perception.cloud import MIN_DEPTH_M, PixelCloud
 
@@ -199,9 +199,12 @@ class FreeSpace:
             # the length of the band, would otherwise bend the continuation at random
             e = uniform_filter1d(edge.mean(axis=1), ALONG_PX, mode="nearest")
             i = uniform_filter1d(inner.mean(axis=1), ALONG_PX, mode="nearest")
-            # the edge strip's centre is (EDGE_PX − 1)/2 px in, the inner one k px
-            g = np.maximum((e - i) / (k - 0.5 * (EDGE_PX - 1)), 0.0)
-            wb = e
+            # the edge strip's centre is (EDGE_PX − 1)/2 px in, the inner one k − 1/2 px:
+            # the gradient between them, the border pixel's value extrapolated outward
+            # along it, and along the edge the largest (nearest) over the averaging window
+            c_edge = 0.5 * (EDGE_PX - 1)
+            g = np.maximum((e - i) / (k - 0.5 - c_edge), 0.0)
+            wb = maximum_filter1d(e + g * c_edge, ALONG_PX, mode="nearest")
             band = f * float(continuation_m) * wb  # f · L / D
             sides.append(
                 Continuation(
