@@ -93,6 +93,16 @@ def register(app: typer.Typer) -> None:
                 help="Fail (exit 1, nothing written) when the plan covers less of the region [1].",
             ),
         ] = 0.9,
+        cell: Annotated[
+            Path | None,
+            typer.Option(
+                "--cell",
+                help="Station cell description (cell.yaml / cell.json, docs/collision.md): "
+                "mounting plane and floor heights [m], unseen-space policy, free zones and "
+                "fixtures (boxes, cylinders, table tops, platforms) in the robot base frame "
+                "[m, rad]. Default: no fixtures, unseen space free.",
+            ),
+        ] = None,
     ) -> None:
         """Plan a collision-checked raster scan (plan.json, docs/plan-format.md).
 
@@ -106,10 +116,12 @@ def register(app: typer.Typer) -> None:
         from backend.core.errors import HullscanError
         from backend.perception.capture import load_capture
         from backend.perception.roi import load_roi
+        from backend.planning.cell import load_cell
         from backend.planning.plan import make_plan
 
         console = Console(stderr=True)
         try:
+            cell_doc = load_cell(cell) if cell is not None else None
             cap = load_capture(capture)
             region = load_roi(roi)
             with Progress(console=console, transient=True) as bar:
@@ -129,6 +141,7 @@ def register(app: typer.Typer) -> None:
                     margin_m=margin,
                     standoff_m=standoff,
                     progress=progress,
+                    cell=cell_doc,
                 )
         except HullscanError as exc:
             typer.echo(f"error: {exc.message}; nothing written", err=True)

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
 from .context import JobContext
 from .registry import job_kind
+
+if TYPE_CHECKING:
+    from backend.planning.cell import CellDescription
 
 
 class PlanOptions(BaseModel):
@@ -32,6 +35,33 @@ class PlanParams(BaseModel):
     capture_dir: str | None = Field(None, description="Directory in the capture format.")
     roi: dict[str, Any] = Field(description='roi.json content: {"polygons": [[[u, v], ...]]}.')
     options: PlanOptions = Field(default_factory=PlanOptions)
+    cell: dict[str, Any] | None = Field(
+        None,
+        description="cell.yaml content (docs/collision.md): mounting plane and floor [m], "
+        "unseen-space policy, free zones and fixtures in the base frame [m, rad]; "
+        "None: no fixtures, unseen space free.",
+    )
+
+    @field_validator("cell")
+    @classmethod
+    def _valid_cell(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        if v is not None:
+            from backend.planning.cell import parse_cell
+            from backend.planning.errors import PlanInputError
+
+            try:
+                parse_cell(v, source="cell")
+            except PlanInputError as exc:
+                raise ValueError(exc.message) from None
+        return v
+
+    def cell_description(self) -> CellDescription | None:
+        """The validated cell description, or None."""
+        if self.cell is None:
+            return None
+        from backend.planning.cell import parse_cell
+
+        return parse_cell(self.cell)
 
     @model_validator(mode="after")
     def _one_source(self) -> PlanParams:
@@ -63,7 +93,13 @@ def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
         ctx.report(0.05 + 0.85 * fraction, stage=stage)
         ctx.check_cancelled()
 
-    plan = make_plan(capture, roi, progress=progress, **params.options.model_dump())
+    plan = make_plan(
+        capture,
+        roi,
+        progress=progress,
+        cell=params.cell_description(),
+        **params.options.model_dump(),
+    )
     doc = plan.to_dict()
     data = json.dumps(doc).encode()
     ctx.report(0.92, stage="storing")

@@ -146,8 +146,8 @@ def test_cli_writes_plan(hull_case: HullCase, tmp_path: Path) -> None:
 
 
 def test_cli_refuses_a_plan_below_the_minimum_coverage(tmp_path: Path) -> None:
-    from tests.planning.conftest import HOLE, make_case
     from tests.perception.synthetic import HullScene
+    from tests.planning.conftest import HOLE, make_case
 
     # a support post in front of the hull blocks part of the region (thesis Fig. 4.12)
     case = make_case(HullScene(holes=[HOLE], post=(1.02, -0.05, 0.04, 0.12)))

@@ -102,7 +102,9 @@ def test_snake_order_and_tool_frames(raster) -> None:  # type: ignore[no-untyped
     # x is the line's direction in the tangent plane (its canonical sense: it does not
     # turn on the snake's turns), averaged over a few waypoints: along the chord of
     # +-3 waypoints of its segment, and turning little between two
-    from backend.planning.raster import TRAVEL_HALF_WINDOW as h
+    from backend.planning.raster import TRAVEL_HALF_WINDOW
+
+    h = TRAVEL_HALF_WINDOW
 
     i = np.arange(len(raster.points))
     seg = raster.segment
