@@ -96,6 +96,7 @@ class RasterPath:
 TRAVEL_HALF_WINDOW = 3
 """Waypoints on each side whose step directions set a waypoint's tool x."""
 
+
 def _lines_from_region(
     cloud: PixelCloud, region: NDArray[np.bool_], direction: Direction, jump_m: float
 ) -> _LineSet:
