@@ -134,7 +134,7 @@ class UnseenSpace:
         if self.view is None:
             return np.zeros(shape, dtype=bool)
         image, band = self.view.shadow_parts(P, r + margin_m)
-        ok = ~(image | band)
+        ok = ~(image | (band & ~self._in_robot_zone(P, r + margin_m)))
         if self.floor_z_m is not None:
             ok &= P[:, 2] - r > self.floor_z_m
         if not self.fixtures.empty and ok.any():
@@ -150,10 +150,21 @@ class UnseenSpace:
             ok[j] = self.view.in_view(P[j], r[j]) | self.known_free.contains(P[j], r[j])
         return ok.reshape(shape)
 
+    def _in_robot_zone(self, P: F64, r: F64) -> Bool:
+        """(K,) True where balls lie wholly inside the vertical cylinder of
+        ``robot_zone_radius_m`` about the base axis (no continuation reaches there)."""
+        if self.robot_zone_radius_m <= 0:
+            return np.zeros(P.shape[0], dtype=bool)
+        return np.asarray(np.hypot(P[:, 0], P[:, 1]) + r <= self.robot_zone_radius_m)
+
     def _unseen(self, P: F64, r: F64) -> Bool:
         view = self.view
         low = P[:, 2] - r
-        occ = view.shadow_hits(P, r) if view is not None else np.zeros(P.shape[0], dtype=bool)
+        if view is not None:
+            image, band = view.shadow_parts(P, r)
+            occ = image | (band & ~self._in_robot_zone(P, r))
+        else:
+            occ = np.zeros(P.shape[0], dtype=bool)
         if self.floor_z_m is not None:
             occ |= low < self.floor_z_m
         # balls that are free only if seen free

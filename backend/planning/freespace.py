@@ -283,6 +283,11 @@ class FreeSpace:
         z = p[:, 2]
         image = z + rho >= self.global_min_m  # beyond every depth: decided below
         band = np.zeros_like(image)
+        plane = np.nonzero(image & (z - rho <= self.near_m))[0]
+        if plane.size:
+            # reaching the camera plane: shadow only where the ball meets the view's
+            # frustum widened by the continuation's band (no footprint to look at)
+            image[plane] = self._meets_frustum(p[plane], rho[plane])
         f = np.nonzero(image & (z - rho > self.near_m))[0]
         if f.size == 0:
             return image.reshape(shape), band.reshape(shape)
@@ -342,6 +347,25 @@ class FreeSpace:
         image[f] = hit
         band[f] = bhit
         return image.reshape(shape), band.reshape(shape)
+
+    def _meets_frustum(self, p: F64, rho: F64) -> Bool:
+        """(K,) True where balls (optical frame p (K, 3), radii (K,)) may meet the pyramid
+        of the image's rays widened on each side by the continuation's widest band."""
+        H, W = self.shape
+        K = self.K
+        out = np.ones(p.shape[0], dtype=bool)
+        for axis, f, c, n, (lo, hi) in (
+            (0, K[0, 0], K[0, 2], W, (self.sides[0], self.sides[1])),
+            (1, K[1, 1], K[1, 2], H, (self.sides[2], self.sides[3])),
+        ):
+            for sign, side, edge in ((-1.0, lo, c + 0.5), (1.0, hi, n - 0.5 - c)):
+                t = (edge + 1.0 + float(side.band[-1].max())) / f  # tan of the half angle
+                if not np.isfinite(t) or t > 1e3:
+                    continue
+                # signed distance from the centre to the side plane s·a − t·z = 0
+                dist = (sign * p[:, axis] - t * p[:, 2]) / np.sqrt(1.0 + t * t)
+                out &= dist <= rho
+        return out
 
     def hits(self, x: ArrayLike, radius: ArrayLike) -> Bool:
         """Same as :meth:`shadow_hits`."""

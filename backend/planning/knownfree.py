@@ -7,8 +7,14 @@
   so the claim "free" is never too generous); the tool's boxes are left out.
 - Declared free zones (boxes, cylinders) of the station's cell description.
 
-A ball is known free if it lies inside one declared zone or inside the rasterised swept
-volume: with ``e(c)`` the distance from the voxel centre c nearest x to the nearest voxel
+The arm's own bodies at the states it passed through are known free too: about points
+every ``AXIS_STEP_M`` along each arm capsule's axis at every sampled state, the capsule's
+radius plus the overshoot of the checker's cover spheres past it plus half that step is
+known free (so the checker's spheres of the arm at the capture configuration fit; the
+claim exceeds the swept capsules by that overshoot and 5 mm at most).
+
+A ball is known free if it lies inside one declared zone, about one axis sample as
+above, or inside the rasterised swept volume: with ``e(c)`` the distance from the voxel centre c nearest x to the nearest voxel
 centre not in it (``scipy.ndimage.distance_transform_edt``), the ball B(x, ρ) is inside
 when ``e(c) − |x − c| − h ≥ ρ``, h the voxel's half-diagonal.
 """
@@ -20,10 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
+from scipy.spatial import cKDTree
 
 from backend.robot import UR10E, RobotDescription, ToolCalibration
 
-from .geometry import frames_fast, primitives
+from .geometry import build_sphere_model, frames_fast, primitives
 
 F64 = NDArray[np.float64]
 Bool = NDArray[np.bool_]
@@ -65,6 +72,7 @@ class KnownFree:
     box_half: F64
     cyl_inv: F64
     cyl_size: F64
+    axis_trees: tuple[tuple[cKDTree, float], ...] = ()
 
     @classmethod
     def build(
@@ -130,14 +138,31 @@ class KnownFree:
                         keep = cand[np.einsum("ij,ij->i", d, d) <= rr * rr]
                         inside[keep[:, 0], keep[:, 1], keep[:, 2]] = True
                 depth = distance_transform_edt(inside, sampling=voxel_m).astype(np.float32)
+        trees: list[tuple[cKDTree, float]] = []
+        if path is not None and np.asarray(path).size:
+            trees = _axis_trees(sample_path(path, step_rad), tool, robot)
         bT, bh = boxes if boxes is not None else (np.zeros((0, 4, 4)), np.zeros((0, 3)))
         cT, cs = cylinders if cylinders is not None else (np.zeros((0, 4, 4)), np.zeros((0, 2)))
-        return cls(origin, float(voxel_m), depth, inverse_poses(bT), bh, inverse_poses(cT), cs)
+        return cls(
+            origin,
+            float(voxel_m),
+            depth,
+            inverse_poses(bT),
+            bh,
+            inverse_poses(cT),
+            cs,
+            tuple(trees),
+        )
 
     @property
     def empty(self) -> bool:
         """True when nothing is known free."""
-        return self.depth.size == 0 and not len(self.box_half) and not len(self.cyl_size)
+        return (
+            self.depth.size == 0
+            and not self.axis_trees
+            and not len(self.box_half)
+            and not len(self.cyl_size)
+        )
 
     def contains(self, x: ArrayLike, radius: ArrayLike) -> Bool:
         """(...,) True where the ball (centre x (..., 3) [m], radius (...,) [m]) lies in
@@ -156,6 +181,11 @@ class KnownFree:
             off = np.linalg.norm(f[i] - ijk[i], axis=1) * self.voxel_m
             h = 0.5 * np.sqrt(3.0) * self.voxel_m
             out[i] = e - off - h >= rho[i]
+        for tree, allowed in self.axis_trees:
+            rest = np.nonzero(~out & (rho < allowed))[0]
+            if rest.size:
+                d, _ = tree.query(P[rest], k=1, distance_upper_bound=allowed)
+                out[rest] = d + rho[rest] <= allowed
         for Ti, hb in zip(self.box_inv, self.box_half, strict=True):
             loc = P @ Ti[:, :3].T + Ti[:, 3]
             out |= np.all(np.abs(loc) + rho[:, None] <= hb, axis=1)
@@ -163,6 +193,41 @@ class KnownFree:
             loc = P @ Ti[:, :3].T + Ti[:, 3]
             out |= (np.hypot(loc[:, 0], loc[:, 1]) + rho <= r) & (np.abs(loc[:, 2]) + rho <= hz)
         return out.reshape(shape)
+
+
+AXIS_STEP_M = 0.01
+"""Spacing of the samples along each swept capsule's axis [m]."""
+
+
+def _axis_trees(
+    S: F64, tool: ToolCalibration, robot: RobotDescription
+) -> list[tuple[cKDTree, float]]:
+    """Per arm capsule: a k-d tree of points along its axis at the states S (K, 6), and
+    the radius about them that is known free: the capsule's radius plus its cover's
+    overshoot (how far the checker's spheres reach past it) plus half the sample step.
+    A ball B(x, ρ) lies in that space when its distance to the nearest sample plus ρ is
+    within that radius."""
+    model = build_sphere_model(tool, robot)
+    F = frames_fast(S, robot)  # (8, K, 3, 4)
+    out = []
+    for k, p in enumerate(model.primitives):
+        if p.kind != "capsule" or p.is_tool:
+            continue
+        # cover overshoot: distance of each sphere's farthest point from the axis, less R
+        sph = np.nonzero(model.prim == k)[0]
+        c = model.center_local[sph] - p.T_frame_prim[:3, 3]
+        a = p.T_frame_prim[:3, 2]
+        along = np.clip(c @ a, -p.half_length, p.half_length)
+        off_axis = np.linalg.norm(c - along[:, None] * a, axis=1)
+        overshoot = max(float(np.max(off_axis + model.radius[sph])) - p.radius, 0.0)
+        n = max(int(np.ceil(2 * p.half_length / AXIS_STEP_M)), 1) + 1
+        local = np.zeros((n, 4))
+        local[:, 2] = np.linspace(-p.half_length, p.half_length, n)
+        local[:, 3] = 1.0
+        local = local @ p.T_frame_prim.T
+        pts = (F[p.frame] @ local.T).transpose(0, 2, 1).reshape(-1, 3)
+        out.append((cKDTree(pts), p.radius + overshoot + 0.5 * AXIS_STEP_M))
+    return out
 
 
 def inverse_poses(T: F64) -> F64:

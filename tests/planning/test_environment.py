@@ -146,21 +146,28 @@ def test_known_free_lies_inside_the_swept_capsules() -> None:
     rng = np.random.default_rng(0)
     c, r, d_ax = balls_about_capsules(rng, caps, F, 3000)
     free = kf.contains(c, r)
-    assert free.sum() > 300 and (~free).sum() > 1500
+    assert free.sum() > 300 and (~free).sum() > 300
     d = capsule_distance(caps, F, ball_points(rng, c[free], r[free])).reshape(free.sum(), -1)
     worst = float(d.max())
     print(f"known free: {free.sum()} of {len(c)} balls, deepest-outside point {worst:+.4f} m")
-    assert worst <= 0.0, "a ball reported known free reaches outside the swept capsules"
+    # known free exceeds the swept capsules by the cover's overshoot and half the
+    # axis step at most (the arm's own cover spheres must fit, knownfree.py)
+    caps_arm = [p for p in caps if not p.is_tool]
+    excess = max(
+        allowed - p.radius for (_, allowed), p in zip(kf.axis_trees, caps_arm, strict=True)
+    )
+    print(f"allowed excess over the capsules {excess:.4f} m")
+    assert worst <= excess + 1e-9, "a ball reported known free reaches too far out"
     # the reference can fail: many of the balls not reported stick out of every capsule
     d_rest = capsule_distance(caps, F, c[~free] + r[~free, None] * np.array([0.0, 0.0, 1.0]))
-    assert (d_rest > 0).sum() > 300
+    assert (d_rest > 0).sum() > 200  # measured 278 of 602
     inside = d_ax + r <= 0.0
     deep = d_ax + r <= -0.04
     share, share_deep = float(free[inside].mean()), float(free[deep].mean())
     print(f"inside a capsule: {share:.1%} reported; ≥ 4 cm inside: {share_deep:.1%}")
     assert deep.sum() > 100
-    assert share > 0.27  # measured 29.5 %
-    assert share_deep > 0.88  # measured 91.0 %
+    assert share > 0.99  # measured 100 %
+    assert share_deep > 0.99  # measured 100 %
     # far from the path nothing is known free
     assert not kf.contains(np.array([2.0, 2.0, 2.0]), 0.0)
     assert KnownFree.build(path=None, tool=TOOL).empty
@@ -296,9 +303,9 @@ def test_out_of_view_arm_collides_when_unseen_is_occupied_no_known_free() -> Non
 
 @pytest.mark.xfail(
     strict=True,
-    reason="known gap (docs/collision.md): the arm's cover spheres are wider than its "
-    "capsules, so none fits inside the rasterised swept volume and known free never "
-    "frees the arm's own bodies",
+    reason="known gap (docs/collision.md): known free covers the arm's capsules along "
+    "its path, not the tool's boxes, so with unseen='occupied' the tool out of view "
+    "at the capture configuration is reported colliding",
 )
 def test_the_capture_configuration_is_free_when_unseen_is_occupied() -> None:
     """Rule 6 in the checker: the arm at the configuration it was captured in (its way
