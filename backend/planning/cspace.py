@@ -45,8 +45,11 @@ Strategy = Literal["closest", "longest", "shortest"]
 STRATEGIES: tuple[str, ...] = ("closest", "longest", "shortest")
 YAW_ALTERNATIVES: tuple[float, ...] = (np.pi, 0.5 * np.pi, -0.5 * np.pi)
 START_SKIP = 25
-"""Most first waypoints left out, one by one, when no approach reaches any of their
-start configurations."""
+"""First waypoints left out, one by one, when no approach reaches any of their start
+configurations, while ``START_BUDGET_S`` lasts: at most this many or half the
+waypoints, whichever is more."""
+START_BUDGET_S = 6.0
+"""Time [s] the search for a first waypoint with an approach may take."""
 BACKTRACK = 40
 """Waypoints a chain may give back to end where the arm can lift off for a transfer."""
 """Tool yaws [rad] about the normal tried for a waypoint blocked at its planned yaw."""
@@ -771,6 +774,7 @@ class _ChainPlanner:
         pos = 0
         last = -1  # position of the last planned waypoint
         skipped = 0  # first waypoints left out because no approach reaches them
+        t_start = time.perf_counter()
         while pos < K:
             first_chain = last < 0
             ref = q_current if first_chain else self.path[last]
@@ -794,7 +798,14 @@ class _ChainPlanner:
                     if accept_start is None or accept_start(starts[c], self.T[pos]):
                         chosen = int(c)
                         break
-                if chosen is None and skipped < START_SKIP and pos + 1 < K:
+                    if time.perf_counter() - t_start > START_BUDGET_S:
+                        break
+                if (
+                    chosen is None
+                    and pos + 1 < K
+                    and time.perf_counter() - t_start < START_BUDGET_S
+                    and skipped < max(START_SKIP, K // 2)
+                ):
                     # no approach reaches this waypoint: start the scan at a later one
                     skipped += 1
                     self.dropped[pos] = True

@@ -7,11 +7,10 @@
   so the claim "free" is never too generous); the tool's boxes are left out.
 - Declared free zones (boxes, cylinders) of the station's cell description.
 
-The arm's own bodies at the states it passed through are known free too: about points
-every ``AXIS_STEP_M`` along each arm capsule's axis at every sampled state, the capsule's
-radius plus the overshoot of the checker's cover spheres past it plus half that step is
-known free (so the checker's spheres of the arm at the capture configuration fit; the
-claim exceeds the swept capsules by that overshoot and 5 mm at most).
+The robot's own bodies at the states it passed through are known free too: the
+checker's cover spheres of the arm and the tool (``build_sphere_model``) at every
+sampled state, grown by ``SPHERE_TOL_M`` (so the checker's spheres at the capture
+configuration fit; the claim exceeds the bodies by the covers' overshoot and 5 mm).
 
 A ball is known free if it lies inside one declared zone, about one axis sample as
 above, or inside the rasterised swept volume: with ``e(c)`` the distance from the voxel centre c nearest x to the nearest voxel
@@ -195,38 +194,33 @@ class KnownFree:
         return out.reshape(shape)
 
 
-AXIS_STEP_M = 0.01
-"""Spacing of the samples along each swept capsule's axis [m]."""
+SPHERE_TOL_M = 0.005
+"""Growth [m] of the checker's own spheres at the path's states that is known free."""
 
 
 def _axis_trees(
     S: F64, tool: ToolCalibration, robot: RobotDescription
 ) -> list[tuple[cKDTree, float]]:
-    """Per arm capsule: a k-d tree of points along its axis at the states S (K, 6), and
-    the radius about them that is known free: the capsule's radius plus its cover's
-    overshoot (how far the checker's spheres reach past it) plus half the sample step.
-    A ball B(x, ρ) lies in that space when its distance to the nearest sample plus ρ is
-    within that radius."""
+    """The checker's own cover spheres (arm and tool) at the states S (K, 6): per sphere
+    radius a k-d tree of their centres, and that radius plus ``SPHERE_TOL_M``. A ball
+    B(x, ρ) lies in one of them grown by the tolerance when its distance to the nearest
+    centre plus ρ is within that radius."""
     model = build_sphere_model(tool, robot)
     F = frames_fast(S, robot)  # (8, K, 3, 4)
+    keep = ~model.contact & (model.frame > 0)
     out = []
-    for k, p in enumerate(model.primitives):
-        if p.kind != "capsule" or p.is_tool:
-            continue
-        # cover overshoot: distance of each sphere's farthest point from the axis, less R
-        sph = np.nonzero(model.prim == k)[0]
-        c = model.center_local[sph] - p.T_frame_prim[:3, 3]
-        a = p.T_frame_prim[:3, 2]
-        along = np.clip(c @ a, -p.half_length, p.half_length)
-        off_axis = np.linalg.norm(c - along[:, None] * a, axis=1)
-        overshoot = max(float(np.max(off_axis + model.radius[sph])) - p.radius, 0.0)
-        n = max(int(np.ceil(2 * p.half_length / AXIS_STEP_M)), 1) + 1
-        local = np.zeros((n, 4))
-        local[:, 2] = np.linspace(-p.half_length, p.half_length, n)
-        local[:, 3] = 1.0
-        local = local @ p.T_frame_prim.T
-        pts = (F[p.frame] @ local.T).transpose(0, 2, 1).reshape(-1, 3)
-        out.append((cKDTree(pts), p.radius + overshoot + 0.5 * AXIS_STEP_M))
+    for r in np.unique(np.round(model.radius[keep], 6)):
+        sel = np.nonzero(keep & (np.abs(model.radius - r) < 1e-6))[0]
+        pts = []
+        for f in np.unique(model.frame[sel]):
+            s_ = sel[model.frame[sel] == f]
+            T = F[f]  # (K, 3, 4)
+            pts.append(
+                (T[:, None, :, :3] @ model.center_local[s_][None, :, :, None])[..., 0]
+                + T[:, None, :, 3]
+            )
+        P = np.concatenate([p.reshape(-1, 3) for p in pts])
+        out.append((cKDTree(P), float(r) + SPHERE_TOL_M))
     return out
 
 
