@@ -345,3 +345,14 @@ def test_in_view() -> None:
     assert share > 0.92  # measured 94.9 %
     assert not fs.in_view(T[:3, 3] - 0.5 * T[:3, 2], 0.01)  # behind the camera
     assert not fs.in_view(T[:3, 3] + 0.01 * T[:3, 2], 0.005)  # nearer than near_m
+
+
+def test_balls_at_the_camera_plane_are_shadow_only_in_the_view() -> None:
+    """A ball reaching the camera plane has no footprint: it counts as shadow where it
+    meets the view's frustum (widened by the continuation) and reaches the nearest
+    depth, not beside the camera."""
+    fs = free_space(tilted_depth(), np.eye(4))
+    x = np.array([[0.0, 0.0, 0.01], [3.0, 0.0, 0.01], [0.0, -3.0, 0.01], [0.0, 0.0, 0.01]])
+    r = np.array([0.8, 0.8, 0.8, 0.05])
+    hit = fs.shadow_hits(x, r)
+    assert hit.tolist() == [True, False, False, False]
