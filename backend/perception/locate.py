@@ -238,8 +238,11 @@ def locate_large(
     min_points: int = 10,
     voxel_m: float = 0.01,
     min_cluster_points: int = 500,
+    region: NDArray[np.bool_] | None = None,
 ) -> LocateResult:
-    """The part as the DBSCAN cluster closest to the camera (part larger than the view).
+    """The part as the DBSCAN cluster closest to the camera (part larger than the view),
+    or, given the operator's region, the cluster with the most points in it (the region
+    is drawn on the part: a post or a support nearer the camera is not it).
 
     Args:
         cloud: The capture's cloud (base frame).
@@ -247,12 +250,21 @@ def locate_large(
         min_points: DBSCAN core count (voxels).
         voxel_m: Voxel edge for the downsampled clustering [m].
         min_cluster_points: Clusters with fewer points are ignored (reflections).
+        region: (H, W) the operator's region, or None.
 
     Raises:
         LocateError: if no cluster is big enough.
     """
     labels = _cluster_xyz(cloud.xyz, eps_m, min_points, voxel_m)
     sizes = _cluster_stats(labels)
+    if region is not None:
+        idx = cloud.index[np.asarray(region, dtype=bool)]
+        lab = labels[idx[idx >= 0]]
+        counts = np.bincount(lab[lab >= 0], minlength=sizes.size)
+        ok = (sizes >= min_cluster_points) & (counts > 0)
+        if ok.any():
+            best = counts * ok
+            return _result(cloud, labels, sizes, int(np.argmax(best)))
     return _result(
         cloud, labels, sizes, _choose(cloud, labels, sizes, "closest", min_cluster_points)
     )

@@ -406,7 +406,7 @@ def make_plan(
         )
     if locate == "large":
         say(0.1, "locate")
-        part = locate_large(cloud)
+        part = locate_large(cloud, region=region)
         region = region & part.image_mask
         if not region.any():
             raise PlanInputError(

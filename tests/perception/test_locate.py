@@ -27,6 +27,26 @@ def test_large_part_is_the_closest_cluster() -> None:
     assert (res.cluster_sizes >= 500).sum() >= 2  # part and the far object
 
 
+def test_with_a_region_the_part_is_the_cluster_most_inside_it() -> None:
+    """A post nearer the camera than the part is the closest cluster; a region drawn on
+    the part selects the part."""
+    s = HullScene()
+    c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
+    depth = c.depth_m.copy()
+    depth[:, 20:120] = 0.55  # a large post in front of the part, at the left
+    part = c.part_hit.copy()
+    part[:, :120] = False  # the post cuts off the strip left of it: another cluster
+    cloud = backproject(depth, c.K, c.T_base_camera)
+    post = np.zeros(depth.shape, dtype=bool)
+    post[:, 20:120] = True
+    assert (locate_large(cloud).image_mask & post).sum() > 0.9 * post.sum()  # the closest
+    region = np.zeros(depth.shape, dtype=bool)
+    region[60:300, 60:600] = True  # mostly the part, a strip of the post
+    res = locate_large(cloud, region=region)
+    truth = cloud.in_mask(part)
+    assert (res.mask & truth).sum() / (res.mask | truth).sum() > 0.97
+
+
 def test_small_part_by_ssim() -> None:
     rng = np.random.default_rng(0)
     H, W = 240, 320
