@@ -231,6 +231,10 @@ def _result(
     return LocateResult(mask, labels, label, sizes, img)
 
 
+REGION_SHARE = 0.25
+"""Share of the region's points a cluster must hold to be taken as the part."""
+
+
 def locate_large(
     cloud: PixelCloud,
     *,
@@ -240,9 +244,11 @@ def locate_large(
     min_cluster_points: int = 500,
     region: NDArray[np.bool_] | None = None,
 ) -> LocateResult:
-    """The part as the DBSCAN cluster closest to the camera (part larger than the view),
-    or, given the operator's region, the cluster with the most points in it (the region
-    is drawn on the part: a post or a support nearer the camera is not it).
+    """The part as the DBSCAN cluster closest to the camera (part larger than the view).
+
+    Given the operator's region, only clusters holding at least ``REGION_SHARE`` of the
+    region's points compete (the region is drawn on the part: a post in front of it that
+    the region only grazes is not it); if none does, the cluster holding most of them.
 
     Args:
         cloud: The capture's cloud (base frame).
@@ -263,8 +269,15 @@ def locate_large(
         counts = np.bincount(lab[lab >= 0], minlength=sizes.size)
         ok = (sizes >= min_cluster_points) & (counts > 0)
         if ok.any():
-            best = counts * ok
-            return _result(cloud, labels, sizes, int(np.argmax(best)))
+            # the closest of the clusters holding a good share of the region's points;
+            # failing that, the one holding most of them
+            big = ok & (counts >= REGION_SHARE * counts[ok].sum())
+            if big.any():
+                masked = np.where(big, sizes, 0)
+                return _result(
+                    cloud, labels, sizes, _choose(cloud, labels, masked, "closest", 1)
+                )
+            return _result(cloud, labels, sizes, int(np.argmax(counts * ok)))
     return _result(
         cloud, labels, sizes, _choose(cloud, labels, sizes, "closest", min_cluster_points)
     )
