@@ -246,9 +246,9 @@ def locate_large(
 ) -> LocateResult:
     """The part as the DBSCAN cluster closest to the camera (part larger than the view).
 
-    Given the operator's region, only clusters holding at least ``REGION_SHARE`` of the
-    region's points compete (the region is drawn on the part: a post in front of it that
-    the region only grazes is not it); if none does, the cluster holding most of them.
+    Given the operator's region and a closest cluster with no point in it (a post or a
+    support in front, beside the region drawn on the part): the closest of the clusters
+    holding at least ``REGION_SHARE`` of the region's points, else the one holding most.
 
     Args:
         cloud: The capture's cloud (base frame).
@@ -263,24 +263,21 @@ def locate_large(
     """
     labels = _cluster_xyz(cloud.xyz, eps_m, min_points, voxel_m)
     sizes = _cluster_stats(labels)
+    closest = _choose(cloud, labels, sizes, "closest", min_cluster_points)
     if region is not None:
         idx = cloud.index[np.asarray(region, dtype=bool)]
         lab = labels[idx[idx >= 0]]
         counts = np.bincount(lab[lab >= 0], minlength=sizes.size)
         ok = (sizes >= min_cluster_points) & (counts > 0)
-        if ok.any():
+        if ok.any() and counts[closest] == 0:
             # the closest of the clusters holding a good share of the region's points;
             # failing that, the one holding most of them
             big = ok & (counts >= REGION_SHARE * counts[ok].sum())
             if big.any():
                 masked = np.where(big, sizes, 0)
-                return _result(
-                    cloud, labels, sizes, _choose(cloud, labels, masked, "closest", 1)
-                )
+                return _result(cloud, labels, sizes, _choose(cloud, labels, masked, "closest", 1))
             return _result(cloud, labels, sizes, int(np.argmax(counts * ok)))
-    return _result(
-        cloud, labels, sizes, _choose(cloud, labels, sizes, "closest", min_cluster_points)
-    )
+    return _result(cloud, labels, sizes, closest)
 
 
 def ssim_change_mask(

@@ -71,7 +71,7 @@ class KnownFree:
     box_half: F64
     cyl_inv: F64
     cyl_size: F64
-    axis_trees: tuple[tuple[cKDTree, float], ...] = ()
+    axis_trees: tuple[cKDTree, F64] | tuple[()] = ()
 
     @classmethod
     def build(
@@ -137,7 +137,7 @@ class KnownFree:
                         keep = cand[np.einsum("ij,ij->i", d, d) <= rr * rr]
                         inside[keep[:, 0], keep[:, 1], keep[:, 2]] = True
                 depth = distance_transform_edt(inside, sampling=voxel_m).astype(np.float32)
-        trees: list[tuple[cKDTree, float]] = []
+        trees: tuple[cKDTree, F64] | tuple[()] = ()
         if path is not None and np.asarray(path).size:
             trees = _axis_trees(sample_path(path, step_rad), tool, robot)
         bT, bh = boxes if boxes is not None else (np.zeros((0, 4, 4)), np.zeros((0, 3)))
@@ -150,7 +150,7 @@ class KnownFree:
             bh,
             inverse_poses(cT),
             cs,
-            tuple(trees),
+            trees,
         )
 
     @property
@@ -158,7 +158,7 @@ class KnownFree:
         """True when nothing is known free."""
         return (
             self.depth.size == 0
-            and not self.axis_trees
+            and len(self.axis_trees) == 0
             and not len(self.box_half)
             and not len(self.cyl_size)
         )
@@ -180,11 +180,15 @@ class KnownFree:
             off = np.linalg.norm(f[i] - ijk[i], axis=1) * self.voxel_m
             h = 0.5 * np.sqrt(3.0) * self.voxel_m
             out[i] = e - off - h >= rho[i]
-        for tree, allowed in self.axis_trees:
-            rest = np.nonzero(~out & (rho < allowed))[0]
+        if self.axis_trees:
+            tree, allowed = self.axis_trees
+            top = float(allowed.max())
+            rest = np.nonzero(~out & (rho < top))[0]
             if rest.size:
-                d, _ = tree.query(P[rest], k=1, distance_upper_bound=allowed)
-                out[rest] = d + rho[rest] <= allowed
+                # the nearest few centres: one of them holds the ball if any near one does
+                d, j = tree.query(P[rest], k=NEAREST, distance_upper_bound=top)
+                a = np.append(allowed, -np.inf)[j]  # missing neighbours hold nothing
+                out[rest] = np.any(d + rho[rest, None] <= a, axis=1)
         for Ti, hb in zip(self.box_inv, self.box_half, strict=True):
             loc = P @ Ti[:, :3].T + Ti[:, 3]
             out |= np.all(np.abs(loc) + rho[:, None] <= hb, axis=1)
@@ -194,34 +198,28 @@ class KnownFree:
         return out.reshape(shape)
 
 
+NEAREST = 8
+"""Sphere centres looked at per ball (the nearest; a farther one is not needed)."""
 SPHERE_TOL_M = 0.005
 """Growth [m] of the checker's own spheres at the path's states that is known free."""
 
 
-def _axis_trees(
-    S: F64, tool: ToolCalibration, robot: RobotDescription
-) -> list[tuple[cKDTree, float]]:
-    """The checker's own cover spheres (arm and tool) at the states S (K, 6): per sphere
-    radius a k-d tree of their centres, and that radius plus ``SPHERE_TOL_M``. A ball
-    B(x, ρ) lies in one of them grown by the tolerance when its distance to the nearest
-    centre plus ρ is within that radius."""
+def _axis_trees(S: F64, tool: ToolCalibration, robot: RobotDescription) -> tuple[cKDTree, F64]:
+    """The checker's own cover spheres (arm and tool) at the states S (K, 6): a k-d tree
+    of their centres and, per centre, its radius plus ``SPHERE_TOL_M``. A ball B(x, ρ)
+    lies in one of them grown by the tolerance when its distance to that centre plus ρ
+    is within that radius."""
     model = build_sphere_model(tool, robot)
     F = frames_fast(S, robot)  # (8, K, 3, 4)
-    keep = ~model.contact & (model.frame > 0)
-    out = []
-    for r in np.unique(np.round(model.radius[keep], 6)):
-        sel = np.nonzero(keep & (np.abs(model.radius - r) < 1e-6))[0]
-        pts = []
-        for f in np.unique(model.frame[sel]):
-            s_ = sel[model.frame[sel] == f]
-            T = F[f]  # (K, 3, 4)
-            pts.append(
-                (T[:, None, :, :3] @ model.center_local[s_][None, :, :, None])[..., 0]
-                + T[:, None, :, 3]
-            )
-        P = np.concatenate([p.reshape(-1, 3) for p in pts])
-        out.append((cKDTree(P), float(r) + SPHERE_TOL_M))
-    return out
+    keep = np.nonzero(~model.contact & (model.frame > 0))[0]
+    pts, rad = [], []
+    for f in np.unique(model.frame[keep]):
+        s_ = keep[model.frame[keep] == f]
+        T = F[f]  # (K, 3, 4)
+        c = np.einsum("kij,sj->ksi", T[:, :, :3], model.center_local[s_]) + T[:, None, :, 3]
+        pts.append(c.reshape(-1, 3))
+        rad.append(np.tile(model.radius[s_], T.shape[0]))
+    return cKDTree(np.concatenate(pts)), np.concatenate(rad) + SPHERE_TOL_M
 
 
 def inverse_poses(T: F64) -> F64:

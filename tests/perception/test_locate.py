@@ -29,7 +29,7 @@ def test_large_part_is_the_closest_cluster() -> None:
 
 def test_with_a_region_the_part_is_the_cluster_most_inside_it() -> None:
     """A post nearer the camera than the part is the closest cluster; a region drawn on
-    the part selects the part."""
+    the part beside it selects the part."""
     s = HullScene()
     c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
     depth = c.depth_m.copy()
@@ -41,7 +41,7 @@ def test_with_a_region_the_part_is_the_cluster_most_inside_it() -> None:
     post[:, 20:120] = True
     assert (locate_large(cloud).image_mask & post).sum() > 0.9 * post.sum()  # the closest
     region = np.zeros(depth.shape, dtype=bool)
-    region[60:300, 60:600] = True  # mostly the part, a strip of the post
+    region[60:300, 150:600] = True  # on the part, beside the post
     res = locate_large(cloud, region=region)
     truth = cloud.in_mask(part)
     assert (res.mask & truth).sum() / (res.mask | truth).sum() > 0.97
