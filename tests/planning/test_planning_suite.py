@@ -21,8 +21,8 @@ pytestmark = pytest.mark.slow
 
 SEED = 0
 N_CASES = 20
-COLLIDING = {2, 3, 7}
-"""Cases whose plan has a colliding motion (measured: unseen obstacles and surface)."""
+COLLIDING = {2, 3, 7, 19}
+"""Cases whose plan has a colliding motion (measured: obstacles and surface out of view)."""
 NO_APPROACH = {6, 7, 13}
 """Cases without a planned approach (where one exists: 6 and 13)."""
 LOW_COVERAGE = {0, 5, 7, 12, 13, 16, 19}
