@@ -73,11 +73,6 @@ class SphereModel:
         bound_center: (P, 3) centre of each primitive's bounding sphere in its frame.
         bound_radius: (P,) radius of that bounding sphere [m].
         self_pairs: (Q, 2) primitive index pairs tested for self-collision.
-        group: (S,) index of the group each sphere belongs to: a few neighbouring
-            spheres of one cover with a bounding sphere of their own, the level
-            between a primitive's bounding sphere and its cover.
-        group_center: (G, 3) centre of each group's bounding sphere in its frame.
-        group_radius: (G,) its radius [m].
     """
 
     primitives: tuple[Primitive, ...]
@@ -90,9 +85,6 @@ class SphereModel:
     bound_center: F64
     bound_radius: F64
     self_pairs: I64
-    group: I64
-    group_center: F64
-    group_radius: F64
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -169,7 +161,6 @@ def build_sphere_model(
     contact_cell_m: float = 0.006,
     contact_near_m: float = 0.05,
     min_link_separation: int = 3,
-    group_size: int = 6,
 ) -> SphereModel:
     """Cover the arm and tool by spheres.
 
@@ -185,7 +176,6 @@ def build_sphere_model(
         contact_near_m: See ``contact_cell_m`` [m].
         min_link_separation: Self-collision is tested between bodies whose frames are at
             least this many links apart (neighbours overlap at the joints by design).
-        group_size: Most spheres in a group (see :class:`SphereModel`).
     """
     prims = primitives(tool, robot)
     tcp = np.asarray(tool.T_flange_tcp)[:3, 3]
@@ -221,8 +211,6 @@ def build_sphere_model(
         for j in range(i + 1, len(prims))
         if abs(prims[i].frame - prims[j].frame) >= min_link_separation
     ]
-    C, R = np.concatenate(centres), np.concatenate(radii)
-    group, gc, gr = _group_spheres(C, R, np.concatenate(owner), np.concatenate(fine), group_size)
     return SphereModel(
         primitives=tuple(prims),
         frame=np.concatenate(frames).astype(np.int64),
@@ -234,39 +222,7 @@ def build_sphere_model(
         bound_center=np.array(bc),
         bound_radius=np.array(br),
         self_pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
-        group=group,
-        group_center=gc,
-        group_radius=gr,
     )
-
-
-def _group_spheres(
-    c: F64, r: F64, owner: I64, fine: NDArray[np.bool_], size: int
-) -> tuple[I64, F64, F64]:
-    """Split each cover (one primitive, coarse or fine) into groups of ≤ ``size``
-    neighbouring spheres by halving along the widest extent; returns the group of each
-    sphere and each group's bounding sphere (centre (G, 3), radius (G,))."""
-    group = np.empty(c.shape[0], dtype=np.int64)
-    centres: list[F64] = []
-    radii: list[float] = []
-    for k in np.unique(owner):
-        for f in (False, True):
-            todo = [np.nonzero((owner == k) & (fine == f))[0]]
-            while todo:
-                idx = todo.pop()
-                if idx.size == 0:
-                    continue
-                if idx.size > size:
-                    x = c[idx]
-                    ax = int(np.argmax(np.ptp(x, axis=0)))
-                    order = idx[np.argsort(x[:, ax], kind="stable")]
-                    todo += [order[: idx.size // 2], order[idx.size // 2 :]]
-                    continue
-                m = c[idx].mean(axis=0)
-                group[idx] = len(radii)
-                centres.append(m)
-                radii.append(float(np.max(np.linalg.norm(c[idx] - m, axis=1) + r[idx])))
-    return group, np.array(centres), np.array(radii)
 
 
 def frame_poses(q: F64, robot: RobotDescription = UR10E) -> F64:
