@@ -30,8 +30,9 @@ def _best(fn: Any, repeats: int) -> float:
 def run(repeats: int = 5) -> dict[str, Any]:
     """Time the render, the bare ray cast and a full station capture (IK + render + truth)."""
     from sim.camera import D415Spec, _pixel_rays, render_rgbd
-    from sim.capture import capture_station, default_target, reachable_camera_pose
+    from sim.capture import capture_station
     from sim.scene import load_scene
+    from sim.station_pose import default_target, reachable_camera_pose
     from sim.world import build_world
 
     t0 = time.perf_counter()

@@ -6,7 +6,7 @@ missed collisions against exact ground truth, throughput, and an exact coal base
 For every built-in scene station (``--quick``: three of them) and suite cases
 ``sim.scenegen.suite_case(0, i)`` for i < 10 (``--quick``: 2) the station's simulated
 capture goes through the capture-format round trip, and the planner's checker is built
-from it exactly as ``make_plan`` builds it (``backend.planning.plan._checker``: cloud,
+from it exactly as ``make_plan`` builds it (``backend.planning.plan_checker``: cloud,
 unseen-space policy, known-free path, margin 1 cm). Configurations near the part are
 drawn the way the planner meets them:
 
@@ -50,284 +50,42 @@ agreement. Prints one row per station and a summary; writes
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import sys
-import tempfile
 import time
 from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from backend.perception.capture import Capture as BackendCapture  # noqa: E402
-from backend.planning.collision import CollisionChecker  # noqa: E402
-from backend.robot import UR10E, RobotDescription, ToolCalibration  # noqa: E402
-from sim.capture import Capture  # noqa: E402
-from sim.truth import TruthChecker  # noqa: E402
-from sim.world import World  # noqa: E402
-
-F64 = NDArray[np.float64]
-Bool = NDArray[np.bool_]
-
-BUILTIN = {
-    "aerofoil": 2,
-    "bowl": 1,
-    "cfrp_plate": 2,
-    "holed_plate": 1,
-    "hull_section": 3,
-    "sphere": 1,
-}
-"""Built-in scenes and their station counts."""
-QUICK_BUILTIN = (("cfrp_plate", 0), ("hull_section", 0), ("bowl", 0))
-SUITE_SEED = 0
-GOAL_FP = 0.02
-GOAL_RATE = 100_000.0
-MARGIN_M = 0.01
-TOOL = "cw_probe"
-KINDS = ("contact", "lifted", "perturbed")
-
-
-@dataclass(frozen=True)
-class Sizes:
-    """How many configurations a station gets.
-
-    Attributes:
-        points: True surface points sampled on a built-in scene's region.
-        contact: Contact configurations checked against the truth.
-        lifted: Lifted configurations checked against the truth.
-        perturbed: Perturbed configurations checked against the truth.
-        batch: Configurations per throughput batch.
-        baseline: Free configurations the baseline runs on.
-        suite_cases: Suite cases (indices 0 …).
-        clearance: Most false positives per station whose true clearance is measured.
-    """
-
-    points: int
-    contact: int
-    lifted: int
-    perturbed: int
-    batch: int
-    baseline: int
-    suite_cases: int
-    clearance: int
-
-
-FULL = Sizes(1000, 1500, 750, 750, 10_000, 500, 10, 150)
-QUICK = Sizes(600, 600, 300, 300, 10_000, 300, 2, 60)
-
-
-@dataclass(frozen=True)
-class Station:
-    """One capture to measure on.
-
-    Attributes:
-        name: ``scene/stK`` or the suite case's name.
-        world: The true scene.
-        station: Station index in ``world``.
-        capture: The simulated capture (truth side).
-        backend_capture: The same capture as the planner reads it.
-        points: (M, 3) true surface points of the region [m, base frame].
-        normals: (M, 3) their outward unit normals.
-        truth: Exact checker of the station's true scene.
-    """
-
-    name: str
-    world: World
-    station: int
-    capture: Capture
-    backend_capture: BackendCapture
-    points: F64
-    normals: F64
-    truth: TruthChecker
-
-
-@dataclass(frozen=True)
-class Configs:
-    """Configurations of one kind, with contact-patch centres (None: free space)."""
-
-    q: F64
-    patch: F64 | None
-
-    def take(self, idx: NDArray[np.int64]) -> Configs:
-        return Configs(self.q[idx], None if self.patch is None else self.patch[idx])
-
-    def __len__(self) -> int:
-        return int(self.q.shape[0])
-
-
-# -- stations ---------------------------------------------------------------------------
-def _round_trip(cap: Capture) -> BackendCapture:
-    from backend.perception.capture import load_capture
-    from sim.capture import write_capture
-
-    with tempfile.TemporaryDirectory() as tmp:
-        write_capture(cap, tmp)
-        return load_capture(tmp)
-
-
-def near_whole(width: int, height: int) -> tuple[int, int, int, int]:
-    """The rectangle 5 % in from each image edge, ``(u0, v0, u1, v1)`` inclusive [px]
-    (the planning table's near-whole-image region)."""
-    return (
-        round(0.05 * width) - 1,
-        round(0.05 * height) - 1,
-        round(0.95 * width) - 1,
-        round(0.95 * height) - 1,
-    )
-
-
-def builtin_station(scene: str, station: int, n_points: int) -> Station:
-    """A built-in scene station with the near-whole-image rectangle as its region."""
-    from sim.capture import capture_station
-    from sim.plan_audit import cast_region
-    from sim.scene import load_scene
-
-    world = World(load_scene(scene))
-    cap = capture_station(world, station)
-    H, W = cap.depth_m.shape
-    u0, v0, u1, v1 = near_whole(W, H)
-    mask = np.zeros((H, W), dtype=bool)
-    mask[v0 : v1 + 1, u0 : u1 + 1] = True
-    n4 = cast_region(world, station, cap, mask, 4)[0].shape[0]
-    stride = max(2, round(4.0 * float(np.sqrt(max(n4, 1) / float(n_points)))))
-    pts, nrm, _ = cast_region(world, station, cap, mask, stride)
-    truth = TruthChecker(world, station, tool=TOOL, max_margin_m=0.05)
-    return Station(f"{scene}/st{station}", world, station, cap, _round_trip(cap), pts, nrm, truth)
-
-
-@functools.lru_cache(maxsize=1)
-def _case_fingerprint() -> str:
-    """The case generator's source fingerprint, taken once per run."""
-    from sim.case_store import fingerprint
-
-    return fingerprint()[:16]
-
-
-def suite_station(index: int) -> Station:
-    """Suite case ``index`` of seed 0, read from a case store when one holds it (the
-    planning suite's, then this benchmark's own, where new draws are saved)."""
-    from sim.case_store import load_case, save_case
-    from sim.scenegen import TRUTH_POINTS, suite_case
-
-    fp = _case_fingerprint()
-    leaf = f"s{SUITE_SEED}_c{index}_p{TRUTH_POINTS}"
-    stores = [
-        ROOT / "bench" / "results" / "planning_suite_cases" / fp / leaf,
-        ROOT / "bench" / "results" / "collision_cases" / fp / leaf,
-    ]
-    hit = next((d for d in stores if (d / "case.json").is_file()), None)
-    if hit is not None:
-        case = load_case(hit)
-    else:
-        case = suite_case(SUITE_SEED, index)
-        save_case(case, stores[-1])
-    truth = case.checker
-    assert isinstance(truth, TruthChecker)
-    return Station(
-        case.name,
-        case.world,
-        case.station,
-        case.capture,
-        case.backend_capture(),
-        case.truth.points,
-        case.truth.normals,
-        truth,
-    )
-
-
-def planner_checkers(
-    st: Station, tool: ToolCalibration, robot: RobotDescription
-) -> tuple[CollisionChecker, CollisionChecker]:
-    """The planner's checker of the capture (``make_plan``'s) and the same without the
-    unseen-space policy (the cloud only)."""
-    from backend.perception.cloud import cloud_from_capture
-    from backend.planning.plan import _checker
-
-    cloud = cloud_from_capture(st.backend_capture)
-    kw: dict[str, Any] = {
-        "tool": tool,
-        "robot": robot,
-        "margin_m": MARGIN_M,
-        "cell": None,
-    }
-    return (
-        _checker(cloud, st.backend_capture, carve=True, **kw),
-        _checker(cloud, st.backend_capture, carve=False, **kw),
-    )
-
-
-# -- configurations ---------------------------------------------------------------------
-def in_range(q: F64, robot: RobotDescription) -> Bool:
-    """(N,) True where configurations (N, 6) lie within the joint ranges (finite)."""
-    return np.asarray(np.all(np.isfinite(q) & (q >= robot.q_min) & (q <= robot.q_max), axis=1))
-
-
-def _ik_all(
-    T: F64, tool: ToolCalibration, robot: RobotDescription
-) -> tuple[F64, NDArray[np.int64]]:
-    """Every in-range IK branch of tcp poses (K, 4, 4): configurations (L, 6) and the pose
-    each belongs to (L,)."""
-    from backend.robot import ik_tcp
-
-    ik = ik_tcp(T, tool, robot=robot)
-    q = ik.q.reshape(-1, 6)
-    owner = np.repeat(np.arange(T.shape[0]), ik.q.shape[1])
-    ok = ik.valid.reshape(-1) & in_range(q, robot)
-    return q[ok], owner[ok]
-
-
-def near_part_configs(
-    points: F64,
-    normals: F64,
-    ref: F64,
-    tool: ToolCalibration,
-    robot: RobotDescription,
-    rng: np.random.Generator,
-    n_perturbed: int,
-) -> dict[str, Configs]:
-    """The pools of contact, lifted and perturbed configurations (see the module)."""
-    from sim.plan_audit import contact_poses
-
-    T = contact_poses(points, normals, ref).reshape(-1, 4, 4)
-    q_c, own = _ik_all(T, tool, robot)
-    contact = Configs(q_c, T[own, :3, 3])
-    lift = rng.uniform(0.02, 0.10, size=T.shape[0])
-    Tl = T.copy()
-    Tl[:, :3, 3] -= lift[:, None] * T[:, :3, 2]  # tool z is −normal
-    q_l, _ = _ik_all(Tl, tool, robot)
-    lifted = Configs(q_l, None)
-    if len(q_l) == 0:
-        return {"contact": contact, "lifted": lifted, "perturbed": Configs(q_l, None)}
-    draw = q_l[rng.integers(0, len(q_l), size=2 * n_perturbed)]
-    qp = draw + rng.uniform(-0.3, 0.3, size=draw.shape)
-    qp = qp[in_range(qp, robot)][:n_perturbed]
-    return {"contact": contact, "lifted": lifted, "perturbed": Configs(qp, None)}
-
-
-def subsample(c: Configs, n: int, rng: np.random.Generator) -> Configs:
-    """At most n of the configurations, drawn without replacement."""
-    if len(c) <= n:
-        return c
-    return c.take(np.sort(rng.choice(len(c), size=n, replace=False)))
-
-
-def resample(c: Configs, n: int, rng: np.random.Generator) -> Configs:
-    """Exactly n of the configurations, drawn with replacement."""
-    return c.take(rng.integers(0, len(c), size=n))
-
-
-def concat(parts: list[Configs]) -> Configs:
-    """Free-space pools joined (none has a patch)."""
-    return Configs(np.concatenate([p.q for p in parts]), None)
+from backend.planning import CollisionChecker  # noqa: E402
+from backend.robot import UR10E  # noqa: E402
+from bench.collision_baselines import baseline, throughput  # noqa: E402
+from bench.collision_stations import (  # noqa: E402
+    BUILTIN,
+    FULL,
+    GOAL_FP,
+    GOAL_RATE,
+    KINDS,
+    QUICK,
+    QUICK_BUILTIN,
+    TOOL,
+    Configs,
+    Sizes,
+    Station,
+    builtin_station,
+    concat,
+    near_part_configs,
+    planner_checkers,
+    resample,
+    subsample,
+    suite_station,
+)
 
 
 # -- accuracy ---------------------------------------------------------------------------
@@ -399,160 +157,6 @@ def accuracy(
             }
             for t in m
         ]
-    return out
-
-
-# -- throughput -------------------------------------------------------------------------
-def best_rate(fn: Callable[[], object], n: int, repeats: int = 3) -> float:
-    """n / the best of ``repeats`` wall times of fn() [1/s]."""
-    best = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return float(n / best)
-
-
-def throughput(checker: CollisionChecker, contact: Configs, free: Configs) -> dict[str, float]:
-    """Configurations/s of the planner's checker on contact and free-space batches."""
-    out: dict[str, float] = {}
-    for name, c in (("contact", contact), ("free", free)):
-        if len(c) == 0:
-            continue
-        w = c.take(np.arange(min(1000, len(c))))
-        checker.check(w.q, patch_centers=w.patch)  # warm-up
-        out[name] = best_rate(functools.partial(checker.check, c.q, patch_centers=c.patch), len(c))
-    return out
-
-
-class CoalBaseline:
-    """Robot bodies (coal) against one environment object, per configuration.
-
-    Args:
-        env: coal geometry of the cloud in the base frame.
-        checker: Supplies the bodies (its sphere model's primitives) and the margin.
-    """
-
-    def __init__(self, env: Any, checker: CollisionChecker) -> None:
-        import coal
-
-        self.last_calls = 0
-
-        prims = checker.model.primitives
-        # the base link never moves and is not tested against the environment (as in the
-        # planner and the truth); the tool first: near the part it is hit most often
-        self.ids = sorted(
-            (k for k, p in enumerate(prims) if p.frame != 0), key=lambda k: -prims[k].frame
-        )
-        self.frame = np.array([prims[k].frame for k in self.ids])
-        self.T = np.stack([prims[k].T_frame_prim for k in self.ids])
-        # coal.ComputeCollision keeps raw pointers: the geometries must outlive it
-        self.env = env
-        self.shapes = [
-            coal.Capsule(p.radius, 2.0 * p.half_length)
-            if p.kind == "capsule"
-            else coal.Box(*(2.0 * p.half_extents))
-            for p in (prims[k] for k in self.ids)
-        ]
-        self.calls = [coal.ComputeCollision(s, env) for s in self.shapes]
-        self.req = coal.CollisionRequest()
-        self.req.security_margin = checker.margin_m
-        self.robot = checker.robot
-        self._coal = coal
-
-    def collides(self, q: F64) -> Bool:
-        """(N,) True where a body is within the margin of the environment."""
-        from backend.planning.geometry import frames_fast
-
-        coal = self._coal
-        F = frames_fast(q, self.robot)[self.frame]  # (B, N, 3, 4)
-        R = np.einsum("bnij,bjk->nbik", F[..., :3], self.T[:, :3, :3])
-        t = np.einsum("bnij,bj->nbi", F[..., :3], self.T[:, :3, 3]) + np.swapaxes(F[..., 3], 0, 1)
-        eye = coal.Transform3s()
-        out = np.zeros(q.shape[0], dtype=bool)
-        req = self.req
-        calls = 0
-        for i in range(q.shape[0]):
-            for b, call in enumerate(self.calls):
-                calls += 1
-                if call(coal.Transform3s(R[i, b], t[i, b]), eye, req, coal.CollisionResult()):
-                    out[i] = True
-                    break
-        self.last_calls = calls
-        return out
-
-    def overhead_s(self, q: F64, calls: int) -> float:
-        """Wall time [s] of the loop's Python part for ``calls`` body tests (the poses,
-        the transform and result objects, no collision call): what the baseline loses to
-        Python, an estimate."""
-        from backend.planning.geometry import frames_fast
-
-        coal = self._coal
-        t0 = time.perf_counter()
-        F = frames_fast(q, self.robot)[self.frame]
-        R = np.einsum("bnij,bjk->nbik", F[..., :3], self.T[:, :3, :3])
-        t = np.einsum("bnij,bj->nbi", F[..., :3], self.T[:, :3, 3]) + np.swapaxes(F[..., 3], 0, 1)
-        nb = len(self.calls)
-        for c in range(calls):
-            i, b = divmod(c, nb)
-            i %= q.shape[0]
-            coal.Transform3s(R[i, b], t[i, b])
-            coal.CollisionResult()
-        return time.perf_counter() - t0
-
-
-def point_bvh(points: F64) -> Any:
-    """coal OBBRSS BVH of one degenerate triangle per point."""
-    import coal
-
-    V = np.ascontiguousarray(points, dtype=np.float64)
-    F = np.ascontiguousarray(np.repeat(np.arange(V.shape[0])[:, None], 3, axis=1), dtype=np.int64)
-    m = coal.BVHModelOBBRSS()
-    m.beginModel(F.shape[0], V.shape[0])
-    m.addVertices(V)
-    m.addTriangles(F)
-    m.endModel()
-    return m
-
-
-def baseline(cloud_only: CollisionChecker, free: Configs, octree_m: float) -> dict[str, Any]:
-    """The coal baselines against the cloud-only checker (env only) on free configurations."""
-    import coal
-
-    q = free.q
-    n = q.shape[0]
-    out: dict[str, Any] = {"n": n, "octree_m": octree_m}
-    if n == 0:
-        return out
-    ref = cloud_only.check(q, self_check=False).collides
-    out["planner_env_rate"] = best_rate(lambda: cloud_only.check(q, self_check=False), n)
-    out["planner_full_rate"] = best_rate(lambda: cloud_only.check(q), n)
-    P = cloud_only.points
-    for name, build in (
-        ("octree", lambda: coal.makeOctree(np.ascontiguousarray(P), octree_m)),
-        ("bvh", lambda: point_bvh(P)),
-    ):
-        t = time.perf_counter()
-        env = build()
-        built = time.perf_counter() - t
-        b = CoalBaseline(env, cloud_only)
-        b.collides(q[: min(20, n)])  # warm-up
-        t = time.perf_counter()
-        hit = b.collides(q)
-        dt = time.perf_counter() - t
-        py = b.overhead_s(q, b.last_calls)
-        out[name] = {
-            "build_s": round(built, 3),
-            "rate": n / dt,
-            "calls_per_config": b.last_calls / n,
-            "python_share": min(py / dt, 1.0),
-            "rate_without_python": n / max(dt - py, 1e-9),
-            "agree": float(np.mean(hit == ref)),
-            "baseline_only": int((hit & ~ref).sum()),
-            "planner_only": int((ref & ~hit).sum()),
-        }
-    out["ratio_octree"] = out["planner_env_rate"] / out["octree"]["rate"]
-    out["ratio_bvh"] = out["planner_env_rate"] / out["bvh"]["rate"]
     return out
 
 

@@ -36,6 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from backend.formats import PlanDocument, RoiDocument  # noqa: E402
+
 HULLSCAN = str(Path(sys.executable).with_name("hullscan"))
 GOALS = {"contact_fraction": 0.98, "coverage_fraction": 0.97}
 
@@ -128,7 +130,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     k = str(a.station)
     u0, v0, u1, v1 = a.roi
     poly = [[[u0, v0], [u1, v0], [u1, v1], [u0, v1]]]
-    (work / "roi.json").write_text(json.dumps({"polygons": poly}))
+    (work / "roi.json").write_text(RoiDocument(polygons=poly).model_dump_json())
     cap, plan, scan = work / "cap", work / "plan.json", work / "scan"
     res: dict[str, Any] = {"station": a.station, "roi_px": list(a.roi), "speed_m_s": a.speed}
     _, res["capture_wall_s"] = _run(
@@ -138,9 +140,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         ["plan", "--capture", str(cap), "--roi", str(work / "roi.json"), "--out", str(plan)]
     )
     print(text.strip())
-    doc = json.loads(plan.read_text())
+    doc = PlanDocument.model_validate_json(plan.read_text())
     res["plan"] = {
-        key: doc["meta"][key]
+        key: doc.meta[key]
         for key in (
             "n_waypoints",
             "n_raster_waypoints",
@@ -152,11 +154,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "estimated_duration_s",
         )
     }
-    res["plan"]["timings_ms"] = doc["timings_ms"]
-    qs = [np.asarray(doc["joint_path"])]
-    if doc["approach"]:
-        qs.append(np.asarray(doc["approach"]["path"]))
-    qs += [np.asarray(tr["path"]) for tr in doc["transfers"]]
+    res["plan"]["timings_ms"] = doc.timings_ms
+    qs = [np.asarray(doc.joint_path)]
+    if doc.approach is not None:
+        qs.append(np.asarray(doc.approach.path))
+    qs += [np.asarray(tr.path) for tr in doc.transfers]
     from backend.robot import UR10E
 
     Q = np.concatenate(qs)

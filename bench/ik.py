@@ -17,13 +17,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import make_T, so3_exp
 from backend.robot import UR10E, IKResult, IKStatus, RobotDescription, fk, ik_flange
 
 RESULTS = Path(__file__).parent / "results" / "ik.json"
-F64 = NDArray[np.float64]
 
 
 def _wrap_to_pi_mod(q: F64) -> F64:

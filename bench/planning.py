@@ -23,10 +23,14 @@ from backend.core.transforms import invert_T, so3_exp  # noqa: E402
 from backend.perception.capture import Capture  # noqa: E402
 from backend.perception.cloud import cloud_from_capture  # noqa: E402
 from backend.perception.roi import Roi, rectangle  # noqa: E402
-from backend.planning.collision import CollisionChecker, FclRobot, fcl_mesh  # noqa: E402
-from backend.planning.freespace import FreeSpace  # noqa: E402
-from backend.planning.plan import make_plan  # noqa: E402
-from backend.planning.raster import raster_path  # noqa: E402
+from backend.planning import (  # noqa: E402
+    CollisionChecker,
+    FclRobot,
+    FreeSpace,
+    fcl_mesh,
+    make_plan,
+    raster_path,
+)
 from backend.robot import ik_flange  # noqa: E402
 
 

@@ -46,7 +46,7 @@ def run_case(
     """Generate (or read from ``cache``), plan and judge case ``index`` of ``seed``; one
     JSON-ready row."""
     from backend.core.errors import HullscanError
-    from backend.planning.plan import make_plan
+    from backend.planning import make_plan
     from sim.case_store import load_case, save_case
     from sim.plan_eval import audit_plan
     from sim.scenegen import suite_case

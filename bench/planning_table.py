@@ -50,7 +50,7 @@ def run_row(
     from backend.core.errors import HullscanError
     from backend.perception.capture import load_capture
     from backend.perception.roi import parse_roi
-    from backend.planning.plan import make_plan
+    from backend.planning import make_plan
     from sim.capture import capture_station, write_capture
     from sim.plan_audit import region_truth
     from sim.plan_eval import audit_plan

@@ -18,7 +18,7 @@ Measured in the same run:
   cell, joint velocity commands, no controller, lasers or UT), so
   ``scan_over_physics`` = scan wall time / physics-alone wall time shows what the
   controller side costs on top of the physics;
-* the ground-truth acceptance numbers (``sim.cell.truth_metrics``), and from the scan
+* the ground-truth acceptance numbers (``sim.scan_truth.truth_metrics``), and from the scan
   directory of the clean run (``write_scan_dir``: C-scans, friction, twin, summary) the
   probe-offset std and the twin's RMS distance to the true surface over the scanned region.
 
@@ -99,7 +99,8 @@ def _physics_alone(q: Any, period: float) -> dict[str, float]:
 def _scan_once(plan: Any, speed: float, *, instrumented: bool) -> dict[str, Any]:
     """One scan of ``plan`` on a fresh hull_section cell; the wrappers only when instrumented."""
     from backend.control import ContactScanner, ScanConfig, start_configuration
-    from sim.cell import TruthLog, build_cell
+    from sim.cell import build_cell
+    from sim.scan_truth import TruthLog
 
     # the robot stands where the capture was taken; the scan starts with the approach
     cell = build_cell("hull_section", 0, q0=start_configuration(plan))
@@ -128,7 +129,8 @@ def run(
     """Plan, scan (timed clean run + instrumented run), write the scan directory; the numbers."""
     from backend.control import plan_from_dict
     from backend.reconstruction import distance_to_mesh, write_scan_dir
-    from sim.cell import plan_station_roi, roi_true_surface, truth_metrics
+    from bench.station_plan import plan_station_roi
+    from sim.scan_truth import roi_true_surface, truth_metrics
 
     planned = plan_station_roi("hull_section", 0, size)
     plan = plan_from_dict(planned.plan)

@@ -26,12 +26,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import look_at, make_T
 from backend.hardware import CameraIntrinsics, RGBDFrame
 
 from .world import World, affine
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -102,7 +101,7 @@ def _pixel_rays(width: int, height: int, fx: float) -> F64:
     u, v = np.meshgrid(np.arange(width), np.arange(height))
     d = np.stack([(u - cx) / fx, (v - cy) / fx, np.ones_like(u, dtype=np.float64)], axis=-1)
     d = d.reshape(-1, 3)
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    return np.asarray(d / np.linalg.norm(d, axis=1, keepdims=True), dtype=np.float64)
 
 
 _OVERHEAD_LIGHT = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])

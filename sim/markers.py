@@ -51,12 +51,12 @@ class QRMarker:
     @property
     def module_size_m(self) -> float:
         """Side of one module [m]."""
-        return self.size_m / self.modules.shape[0]
+        return float(self.size_m) / int(self.modules.shape[0])
 
     @property
     def symbol_size_m(self) -> float:
         """Side of the code without its quiet zone [m]."""
-        return self.module_size_m * (self.modules.shape[0] - 2 * QUIET_ZONE_MODULES)
+        return self.module_size_m * (int(self.modules.shape[0]) - 2 * QUIET_ZONE_MODULES)
 
 
 def qr_modules(payload: str) -> NDArray[np.bool_]:

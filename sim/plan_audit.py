@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from backend.core.arrays import F64, Bool
 from backend.core.transforms import invert_T, transform_points
 from backend.perception.roi import Roi
 from backend.robot import UR10E, RobotDescription, ik_tcp, load_tool_calibration
@@ -25,8 +26,6 @@ from backend.robot import nearest_solution as _nearest
 from .capture import Capture
 from .world import World
 
-F64 = NDArray[np.float64]
-Bool = NDArray[np.bool_]
 YAWS = (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)
 """Tool yaws about the normal tried for reachability [rad]."""
 

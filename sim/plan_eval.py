@@ -1,9 +1,10 @@
 """Judge a plan document against the true scene: what an executor would run, checked exactly.
 
 :func:`audit_plan` reads only the ``plan.json`` dict (versions 1 and 2,
-docs/plan-format.md), turns it into the motions an executor runs (:func:`motions`), and
-measures them with an exact checker (``sim.truth.TruthChecker``) and the region's ground
-truth (:class:`sim.plan_audit.RegionTruth`):
+docs/plan-format.md), turns it into the motions an executor runs
+(:func:`sim.plan_motions.motions`), and measures them with an exact checker
+(``sim.truth.TruthChecker``) and the region's ground truth
+(:class:`sim.plan_audit.RegionTruth`):
 
 * coverage: the share of the reachable true surface points within half the probe
   aperture of the contact path (the polyline through consecutive waypoints executed in
@@ -32,202 +33,21 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from backend.core.arrays import F64, Bool
 from backend.core.transforms import make_T
-from backend.robot import UR10E, RobotDescription, fk, ik_tcp, load_tool_calibration
+from backend.formats import PlanDocument, is_plan_v2
+from backend.robot import UR10E, RobotDescription, fk, load_tool_calibration
 
 from .plan_audit import ExactChecker, RegionTruth, exact_collides
-
-F64 = NDArray[np.float64]
-Bool = NDArray[np.bool_]
-V1_LIFT_GAP_M = 0.03
-"""Version-1 executors slide between segments closer than this, else lift (ScanConfig)."""
-V1_STANDOFF_M = 0.02
-"""Version-1 executors lift this far along tool z for a transfer [m] (ScanConfig)."""
-MATCH_RAD = 1e-3
-"""Joint distance [rad] above which a motion does not start where the previous ended."""
-
-
-@dataclass(frozen=True)
-class Transfer:
-    """A lift–move–descend between waypoints ``before − 1`` and ``before``.
-
-    Attributes:
-        before: Index of the waypoint it leads to.
-        standoff_m: Lift height along tool z [m].
-        path: (P, 6) joint path from above ``before − 1`` to above ``before``, or None
-            (version 1: the executor's joint move between the two standoff
-            configurations, computed here).
-        kind: ``line`` / ``reconfiguration`` (version 2) or ``segment`` (version 1).
-    """
-
-    before: int
-    standoff_m: float
-    path: F64 | None
-    kind: str
-
-
-@dataclass(frozen=True)
-class Motions:
-    """What an executor runs for a plan.
-
-    Attributes:
-        version: Plan format version.
-        joint_path: (K, 6) configuration per waypoint [rad].
-        tool_poses: (K, 4, 4) T_base_tcp per waypoint.
-        contact: (K − 1,) True where step k → k + 1 is slid in contact.
-        transfers: The transfers, in order.
-        approach: (A, 6) joint path from the capture configuration to the standoff
-            configuration, or None.
-        approach_standoff_m: The approach's descent length along tool z [m].
-        capture_q: (6,) the capture configuration [rad].
-        margin_m: The plan's collision margin [m].
-        standoff_m: The plan's standoff option [m].
-    """
-
-    version: int
-    joint_path: F64
-    tool_poses: F64
-    contact: Bool
-    transfers: tuple[Transfer, ...]
-    approach: F64 | None
-    approach_standoff_m: float
-    capture_q: F64
-    margin_m: float
-    standoff_m: float
-
-
-def motions(doc: dict[str, Any], capture_q: F64 | None = None) -> Motions:
-    """The executor's motions of a ``plan.json`` document (version 1 or 2).
-
-    Version 1 has no ``transfers``: between segments the executor slides when the next
-    start is within :data:`V1_LIFT_GAP_M`, else lifts by :data:`V1_STANDOFF_M` and moves
-    in joint space to the standoff configuration above the next start; its approach ends
-    at ``joint_path[0]`` with the standoff configuration just before (the descent).
-
-    Args:
-        doc: The plan document.
-        capture_q: The capture configuration when the document does not name it
-            (version 1).
-    """
-    version = int(doc.get("version", 1))
-    Q = np.asarray(doc["joint_path"], dtype=np.float64).reshape(-1, 6)
-    T = np.asarray(doc["tool_poses"], dtype=np.float64).reshape(-1, 4, 4)
-    opts, meta = doc.get("options", {}), doc.get("meta", {})
-    cq = meta.get("capture_joint_positions")
-    if cq is None:
-        cq = capture_q
-    if cq is None:
-        raise ValueError("the plan names no capture configuration and none was given")
-    standoff = float(opts.get("standoff_m", 0.05))
-    contact = np.ones(max(len(Q) - 1, 0), dtype=bool)
-    transfers: list[Transfer] = []
-    if version >= 2:
-        for t in doc.get("transfers") or []:
-            k = int(t["before"])
-            contact[k - 1] = False
-            path = np.asarray(t["path"], dtype=np.float64).reshape(-1, 6)
-            transfers.append(Transfer(k, float(t["standoff_m"]), path, str(t.get("kind", ""))))
-    else:
-        seg = np.array([w["segment"] for w in doc["waypoints"]])
-        for k in (np.nonzero(np.diff(seg) != 0)[0] + 1).tolist():
-            if np.linalg.norm(T[k, :3, 3] - T[k - 1, :3, 3]) > V1_LIFT_GAP_M:
-                contact[k - 1] = False
-                transfers.append(Transfer(k, V1_STANDOFF_M, None, "segment"))
-    ap = doc.get("approach")
-    A = None
-    approach_standoff = standoff
-    if ap is not None:
-        A = np.asarray(ap["path"], dtype=np.float64).reshape(-1, 6)
-        approach_standoff = float(ap.get("standoff_m", standoff))
-        if version < 2 and len(A) >= 2 and np.abs(A[-1] - Q[0]).max() < MATCH_RAD:
-            A = A[:-1]  # version 1 ends in contact; its last leg is the descent
-    return Motions(
-        version,
-        Q,
-        T,
-        contact,
-        tuple(sorted(transfers, key=lambda t: t.before)),
-        A,
-        approach_standoff,
-        np.asarray(cq, dtype=np.float64),
-        float(opts.get("margin_m", 0.01)),
-        standoff,
-    )
-
-
-def interpolate(path: F64, resolution_rad: float) -> tuple[F64, NDArray[np.int64]]:
-    """States (S, 6) along a joint polyline (P, 6), no joint moving more than
-    ``resolution_rad`` between neighbours, both ends of every segment included; and the
-    segment (S,) of each state (P = 1: the single state, segment 0)."""
-    Q = np.asarray(path, dtype=np.float64).reshape(-1, 6)
-    if len(Q) == 1:
-        return Q.copy(), np.zeros(1, dtype=np.int64)
-    n = np.maximum(np.ceil(np.abs(np.diff(Q, axis=0)).max(axis=1) / resolution_rad), 1).astype(
-        np.int64
-    )
-    seg = np.repeat(np.arange(len(n)), n + 1)
-    t = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in n])
-    return Q[seg] + t[:, None] * (Q[seg + 1] - Q[seg]), seg
-
-
-def tool_line(
-    q0: F64,
-    T_from: F64,
-    distance_m: float,
-    *,
-    tool: str = "cw_probe",
-    robot: RobotDescription = UR10E,
-    step_m: float = 0.001,
-) -> tuple[F64, bool]:
-    """Configurations of a straight tcp move along tool z, as a Cartesian executor runs it.
-
-    The tcp moves from ``T_from`` by ``distance_m`` along its own z (negative: back,
-    a lift), orientation fixed; IK every ``step_m`` on the branch nearest ``q0``, each
-    joint unwrapped continuously from ``q0``.
-
-    Returns:
-        ``(states (n, 6), ok)``: ok is False when the branch leaves the workspace or
-        jumps (a step above 0.05 rad at 1 mm: a singularity) on the way.
-    """
-    cal = load_tool_calibration(tool)
-    n = max(2, int(np.ceil(abs(distance_m) / step_m)) + 1)
-    s = np.linspace(0.0, float(distance_m), n)
-    T = np.repeat(T_from[None], n, axis=0)
-    T[:, :3, 3] = T_from[:3, 3] + s[:, None] * T_from[:3, 2]
-    ik = ik_tcp(T, cal, robot=robot)
-    d0 = np.abs(((ik.q[0] - q0 + np.pi) % (2 * np.pi)) - np.pi).max(axis=1)
-    d0 = np.where(np.isfinite(d0), d0, np.inf)
-    b = int(np.argmin(d0))
-    Qb = ik.q[:, b]
-    if not np.all(np.isfinite(Qb)):
-        good = np.all(np.isfinite(Qb), axis=1)
-        last = int(np.argmin(good)) if not good.all() else n
-        return _unwrap(q0, Qb[: max(last, 1)]), False
-    out = _unwrap(q0, Qb)
-    jump = np.abs(np.diff(np.vstack([q0, out]), axis=0)).max()
-    return out, bool(jump <= 0.05)
-
-
-def _unwrap(q0: F64, Q: F64) -> F64:
-    return np.asarray(np.unwrap(np.vstack([q0, Q]), axis=0)[1:])
-
-
-def _decimate(Q: F64, resolution_rad: float) -> F64:
-    """A subsequence of dense states (first and last kept) with no joint moving more than
-    ``resolution_rad`` between kept neighbours (the dense states are ≤ that apart)."""
-    keep = [0]
-    for i in range(1, len(Q)):
-        if np.abs(Q[i] - Q[keep[-1]]).max() > resolution_rad:
-            keep.append(i - 1 if i - 1 > keep[-1] else i)
-    if keep[-1] != len(Q) - 1:
-        keep.append(len(Q) - 1)
-    return Q[keep]
-
-
-def tcp_positions(Q: F64, tool: str = "cw_probe", robot: RobotDescription = UR10E) -> F64:
-    """(N, 3) tcp positions of configurations (N, 6) [m, base frame]."""
-    cal = load_tool_calibration(tool)
-    return np.asarray((fk(Q, robot) @ cal.T_flange_tcp)[:, :3, 3])
+from .plan_motions import (
+    MATCH_RAD,
+    Motions,
+    decimate,
+    interpolate,
+    motions,
+    tcp_positions,
+    tool_line,
+)
 
 
 @dataclass
@@ -463,7 +283,7 @@ def audit_plan(
     for i, tr in enumerate(mv.transfers):
         k, m_id = tr.before, base + i
         lift, ok1 = tool_line(Q[k - 1], T[k - 1], -tr.standoff_m, tool=tool, robot=robot)
-        exact.add(_decimate(lift, res), m_id, P[k - 1])
+        exact.add(decimate(lift, res), m_id, P[k - 1])
         path = tr.path
         if path is None:  # version 1: the executor's joint move to the next standoff
             above, _ = tool_line(Q[k], T[k], -tr.standoff_m, tool=tool, robot=robot)
@@ -478,7 +298,7 @@ def audit_plan(
         if not _pose_matches(T_top, T_goal) or np.abs(down[-1] - Q[k]).max() > MATCH_RAD:
             inc["transfer_end"] += 1
         inc["tool_line"] += int(not ok1) + int(not ok2)
-        exact.add(_decimate(down, res), m_id, P[k])
+        exact.add(decimate(down, res), m_id, P[k])
     a_id = base + len(mv.transfers)
     n_all = a_id + 1
     sd = mv.approach_standoff_m
@@ -494,7 +314,7 @@ def audit_plan(
         if not _pose_matches(T_top, T_goal) or np.abs(down[-1] - Q[0]).max() > MATCH_RAD:
             inc["approach_end"] += 1
         inc["tool_line"] += int(not ok)
-        exact.add(_decimate(down, res), a_id, P[0])
+        exact.add(decimate(down, res), a_id, P[0])
         q_stand = A[-1]
     else:
         up, ok = tool_line(Q[0], T[0], -sd, tool=tool, robot=robot)
@@ -522,13 +342,12 @@ def audit_plan(
         strict.add(line, 0, None)
         T_top = fk(q_stand, robot)[0] @ cal.T_flange_tcp
         down, ok_line = tool_line(q_stand, T_top, sd, tool=tool, robot=robot)
-        strict.add(_decimate(down, res), 0, P[0])
+        strict.add(decimate(down, res), 0, P[0])
         exists = ok_line and not bool(strict.run(checker, 1, mv.margin_m)[0])
     # joint ranges of every configuration the document holds
-    ap = doc.get("approach")
     confs = [mv.capture_q[None], Q]
-    if ap is not None:
-        confs.append(np.asarray(ap["path"], dtype=np.float64).reshape(-1, 6))
+    if mv.approach is not None:
+        confs.append(mv.approach)
     confs += [t.path for t in mv.transfers if t.path is not None]
     C = np.concatenate(confs)
     q_lo, q_hi = robot.q_min - 1e-9, robot.q_max + 1e-9
@@ -558,22 +377,16 @@ def audit_plan(
         approach_free=bool(approach_free),
         inconsistent=inc,
         first_collision=first,
-        plan_time_s=float(doc.get("timings_ms", {}).get("total", float("nan"))) / 1e3,
+        plan_time_s=_plan_time_s(doc),
         n_checked=exact.size + strict.size,
     )
 
 
-__all__ = [
-    "MATCH_RAD",
-    "V1_LIFT_GAP_M",
-    "V1_STANDOFF_M",
-    "Motions",
-    "PlanAudit",
-    "Transfer",
-    "audit_plan",
-    "coverage",
-    "interpolate",
-    "motions",
-    "tcp_positions",
-    "tool_line",
-]
+def _plan_time_s(doc: dict[str, Any]) -> float:
+    """The planner's wall time [s] a version-2 plan reports (NaN for other plans)."""
+    if not is_plan_v2(doc):
+        return float("nan")
+    return PlanDocument.model_validate(doc).timings_ms.get("total", float("nan")) / 1e3
+
+
+__all__ = ["PlanAudit", "audit_plan", "coverage"]

@@ -27,12 +27,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.perception.roi import Roi, polygon_mask, rectangle
 
 from .capture import Capture
 from .world import World
 
-F64 = NDArray[np.float64]
 NEAR_WHOLE_IMAGE = (63.0, 35.0, 1215.0, 683.0)
 """(u0, v0, u1, v1) of the largest region [px]."""
 MIN_PART_SHARE = 0.30

@@ -3,13 +3,7 @@
 :func:`draw_scene` returns a validated :class:`sim.scene.Scene` (the schema of
 ``sim/scenes/*.yaml``) with a single station. Distributions (docs/planning-suite.md):
 
-* part kind: Wigley hull section 30 %, ``cfrp_plate``, ``holed_plate``, ``aerofoil`` and
-  ``bowl`` 17.5 % each, parameters uniform in the ranges of :func:`_draw_part`;
-* paint: dark (every channel 0.02–0.12) with probability 0.3, else each channel
-  0.15–0.95; speckle 0–0.15; the whole part glossy with probability 0.15; 0–2 glossy
-  patches;
-* support: hulls on two keel blocks 1 cm under the keel; the other parts on a table
-  (or, for plates and aerofoils, two trestles) a few millimetres under their underside;
+* the part, its support and paint: :mod:`sim.part_draw`; 0–2 glossy patches;
 * 0–3 obstacles near the region the station looks at — posts (cylinders from the
   floor), boxes (on the floor or the table) and rails (long thin horizontal boxes) —
   each at least :data:`PART_CLEARANCE_M` from the part, off the support and clear of
@@ -21,184 +15,34 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import trimesh
-from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import make_T, rpy_to_matrix, transform_points
 
-from .parts import PART_KINDS, Decorations, Part
+from .part_draw import (
+    KIND_PROBABILITIES,
+    KINDS,
+    PartDraw,
+    box_obstacle,
+    draw_paint,
+    draw_part,
+    random_surface_point,
+    support_extent,
+    uniform,
+)
 from .scene import Scene, scene_from_dict
 
-F64 = NDArray[np.float64]
 PART_CLEARANCE_M = 0.02
 """Smallest distance between an obstacle and the part surface [m]."""
 PEDESTAL_RADIUS_M = 0.12
 """Radius of the robot's pedestal, a cylinder from the floor to the base [m]."""
 PEDESTAL_CLEARANCE_M = 0.15
 """Smallest distance between an obstacle and the pedestal (or the base link above it) [m]."""
-KINDS: tuple[str, ...] = ("wigley_hull", "cfrp_plate", "holed_plate", "aerofoil", "bowl")
-KIND_PROBABILITIES = (0.3, 0.175, 0.175, 0.175, 0.175)
-
-
-def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
-    return float(rng.uniform(lo, hi))
-
-
-@dataclass
-class _PartDraw:
-    """A drawn part in its own frame, before the scene is assembled.
-
-    Attributes:
-        kind: Part kind.
-        params: Its ``part.params``.
-        holes: Through holes ``{at, radius}`` (part frame).
-        z_cell: Height of the part frame's origin above the floor [m].
-        footprint: ``(x0, x1, y0, y1)`` of a part lying on a support (part frame), or
-            None for the upright hull.
-        support: Support obstacles (part frame poses, see :func:`_box`).
-        support_top: Height of the support's top in the part frame [m] (None: none a box
-            may stand on).
-        surface: The bare part (surface points and normals).
-    """
-
-    kind: str
-    params: dict[str, Any]
-    holes: list[dict[str, Any]]
-    z_cell: float
-    footprint: tuple[float, float, float, float] | None
-    support: list[dict[str, Any]] = field(default_factory=list)
-    support_top: float | None = None
-    surface: Part | None = None
-
-
-def _box(
-    name: str, size: F64 | list[float], xyz: F64 | list[float], yaw: float = 0.0
-) -> dict[str, Any]:
-    return {
-        "name": name,
-        "type": "box",
-        "size": [float(s) for s in size],
-        "pose": {"xyz": [float(v) for v in xyz], "rpy": [0.0, 0.0, float(yaw)]},
-    }
-
-
-def _bare_part(kind: str, params: dict[str, Any]) -> Part:
-    cls = PART_KINDS[kind]
-    p = cls.Params.model_validate(params)  # type: ignore[attr-defined]
-    return cls(p, Decorations())  # type: ignore[call-arg]
-
-
-def _draw_hull(rng: np.random.Generator) -> _PartDraw:
-    L = _u(rng, 8.0, 20.0)
-    B = float(np.clip(L * _u(rng, 0.22, 0.38), 2.0, 6.5))
-    T = float(np.clip(B * _u(rng, 0.25, 0.45), 0.9, 2.6))
-    length = _u(rng, 1.5, 3.5)
-    x0 = _u(rng, -0.42 * L, 0.42 * L - length)
-    params = {"length": L, "beam": B, "draft": T, "x_start": x0, "x_end": x0 + length}
-    part = _bare_part("wigley_hull", params)
-    keel = _u(rng, 0.3, 0.6)  # keel height above the floor
-    holes = []
-    for _ in range(int(rng.integers(0, 3))):
-        x, z = _u(rng, x0 + 0.2, x0 + length - 0.2), _u(rng, -0.8 * T, -0.2 * T)
-        p = part.surface(np.array([[z, x]]))[0]
-        holes.append({"at": p.tolist(), "radius": _u(rng, 0.05, 0.10)})
-    h = keel - 0.01
-    support = [
-        _box(
-            f"keel_block_{i}",
-            [_u(rng, 0.4, 0.6), _u(rng, 0.25, 0.35), h],
-            [x0 + f * length, 0.0, -T - 0.01 - 0.5 * h],
-        )
-        for i, f in enumerate((0.25, 0.75))
-    ]
-    return _PartDraw("wigley_hull", params, holes, T + keel, None, support, None, part)
-
-
-def _draw_flat(rng: np.random.Generator, kind: str) -> _PartDraw:
-    """A part lying on a table or trestles: plates, aerofoil, bowl."""
-    holes: list[dict[str, Any]] = []
-    if kind == "cfrp_plate":
-        w, d = _u(rng, 0.6, 1.6), _u(rng, 0.4, 1.0)
-        params: dict[str, Any] = {
-            "width": w,
-            "depth": d,
-            "thickness": _u(rng, 0.004, 0.010),
-            "n_struts": int(rng.integers(0, 7)),
-            "strut_width": _u(rng, 0.03, 0.06),
-            "strut_height": _u(rng, 0.03, 0.08),
-        }
-        under = params["thickness"] + (params["strut_height"] if params["n_struts"] else 0.0)
-        fp = (-0.5 * w, 0.5 * w, -0.5 * d, 0.5 * d)
-    elif kind == "holed_plate":
-        w, d = _u(rng, 0.5, 1.4), _u(rng, 0.4, 1.0)
-        params = {"width": w, "depth": d, "thickness": _u(rng, 0.003, 0.010)}
-        under = params["thickness"]
-        fp = (-0.5 * w, 0.5 * w, -0.5 * d, 0.5 * d)
-        for _ in range(int(rng.integers(1, 4))):
-            r = _u(rng, 0.04, 0.10)
-            if min(w, d) < 2 * r + 0.2:
-                continue
-            c = np.array(
-                [
-                    _u(rng, -0.5 * w + 0.1 + r, 0.5 * w - 0.1 - r),
-                    _u(rng, -0.5 * d + 0.1 + r, 0.5 * d - 0.1 - r),
-                ]
-            )
-            if all(np.hypot(*(c - h["at"][:2])) > r + h["radius"] + 0.05 for h in holes):
-                holes.append({"at": [float(c[0]), float(c[1]), 0.0], "radius": r})
-    elif kind == "aerofoil":
-        span, chord = _u(rng, 0.8, 1.6), _u(rng, 0.35, 0.8)
-        params = {
-            "span": span,
-            "chord": chord,
-            "height": _u(rng, 0.05, 0.18),
-            "bow": _u(rng, 0.0, 0.06),
-            "thickness": _u(rng, 0.003, 0.006),
-        }
-        under = params["thickness"]
-        fp = (0.0, span, -0.5 * chord, 0.5 * chord)
-    else:
-        rim = _u(rng, 0.15, 0.35)
-        params = {
-            "rim_radius": rim,
-            "curvature_radius": rim / np.sin(np.radians(_u(rng, 30, 65))),
-            "thickness": _u(rng, 0.003, 0.008),
-        }
-        under = params["thickness"]
-        fp = (-rim, rim, -rim, rim)
-    part = _bare_part(kind, params)
-    top_cell = _u(rng, 0.65, 0.9)  # the support's top above the floor
-    top = -under - _u(rng, 0.002, 0.01)  # ... in the part frame
-    z_cell = top_cell - top
-    cx, cy = 0.5 * (fp[0] + fp[1]), 0.5 * (fp[2] + fp[3])
-    sx, sy = fp[1] - fp[0], fp[3] - fp[2]
-    zc = top - 0.5 * top_cell
-    if kind == "bowl" or rng.random() < 0.65:
-        size = [sx * _u(rng, 0.85, 1.2), sy * _u(rng, 0.85, 1.2), top_cell]
-        shift = rng.uniform(-0.05, 0.05, 2)
-        support = [_box("table", size, [cx + shift[0], cy + shift[1], zc])]
-    else:
-        dx, depth = sx * _u(rng, 0.3, 0.4), sy * _u(rng, 0.9, 1.2)
-        support = [
-            _box(f"trestle_{i}", [0.08, depth, top_cell], [cx + s * dx, cy, zc])
-            for i, s in enumerate((-1.0, 1.0))
-        ]
-    return _PartDraw(kind, params, holes, z_cell, fp, support, top, part)
-
-
-def _support_extent(draw: _PartDraw) -> tuple[float, float, float, float]:
-    """``(x0, x1, y0, y1)`` covering the part's footprint and its support (part frame)."""
-    assert draw.footprint is not None
-    x0, x1, y0, y1 = draw.footprint
-    for s in draw.support:
-        c, h = np.asarray(s["pose"]["xyz"]), 0.5 * np.asarray(s["size"])
-        x0, x1 = min(x0, c[0] - h[0]), max(x1, c[0] + h[0])
-        y0, y1 = min(y0, c[1] - h[1]), max(y1, c[1] + h[1])
-    return x0, x1, y0, y1
 
 
 @dataclass(frozen=True)
@@ -210,49 +54,49 @@ class _Station:
     info: dict[str, float]
 
 
-def _station_hull(rng: np.random.Generator, draw: _PartDraw) -> _Station:
+def _station_hull(rng: np.random.Generator, draw: PartDraw) -> _Station:
     part, p = draw.surface, draw.params
     assert part is not None
     x0, x1, T = p["x_start"], p["x_end"], p["draft"]
     length = x1 - x0
     uv = np.array(
-        [[_u(rng, -0.75 * T, -0.25 * T), _u(rng, x0 + 0.25 * length, x1 - 0.25 * length)]]
+        [[uniform(rng, -0.75 * T, -0.25 * T), uniform(rng, x0 + 0.25 * length, x1 - 0.25 * length)]]
     )
     P, n = part.surface(uv)[0], part.normals(uv)[0]
     n_h = np.array([n[0], n[1], 0.0]) / np.hypot(n[0], n[1])
     t_h = np.array([-n_h[1], n_h[0], 0.0])
-    d, lat, dz = _u(rng, 0.7, 1.0), _u(rng, -0.25, 0.25), _u(rng, -0.65, -0.15)
+    d, lat, dz = uniform(rng, 0.7, 1.0), uniform(rng, -0.25, 0.25), uniform(rng, -0.65, -0.15)
     base = P + d * n_h + lat * t_h + np.array([0.0, 0.0, dz])
     base[2] = max(base[2], 0.3 - draw.z_cell)  # the platform is at least 0.3 m high
     return _face(
         rng,
         P,
         base,
-        _u(rng, 0.6, 1.0),
+        uniform(rng, 0.6, 1.0),
         {"standoff_m": d, "lateral_m": lat, "height_m": base[2] - P[2]},
     )
 
 
-def _station_flat(rng: np.random.Generator, draw: _PartDraw) -> _Station:
+def _station_flat(rng: np.random.Generator, draw: PartDraw) -> _Station:
     part, fp = draw.surface, draw.footprint
     assert part is not None and fp is not None
-    ex = _support_extent(draw)
+    ex = support_extent(draw)
     side = int(rng.integers(0, 4))
     axis, sign = side // 2, 1.0 if side % 2 == 0 else -1.0
     u_h = np.zeros(3)
     u_h[axis] = sign
     t_h = np.array([-u_h[1], u_h[0], 0.0])
     edge = ex[2 * axis + (1 if sign > 0 else 0)] * sign  # support edge along u_h
-    gap = _u(rng, 0.12, 0.35)
+    gap = uniform(rng, 0.12, 0.35)
     centre = np.array([0.5 * (fp[0] + fp[1]), 0.5 * (fp[2] + fp[3]), 0.0])
     half_t = 0.5 * (fp[3] - fp[2] if axis == 0 else fp[1] - fp[0])
-    lat = _u(rng, -0.4, 0.4) * 2 * half_t
+    lat = uniform(rng, -0.4, 0.4) * 2 * half_t
     base = centre.copy()
     base[axis] = sign * (edge + gap + PEDESTAL_RADIUS_M)
     base += lat * t_h
-    base[2] = max(_u(rng, -0.3, 0.05), 0.2 - draw.z_cell)
-    reach = _u(rng, 0.45, 0.8)
-    P = base - reach * u_h + _u(rng, -0.15, 0.15) * t_h
+    base[2] = max(uniform(rng, -0.3, 0.05), 0.2 - draw.z_cell)
+    reach = uniform(rng, 0.45, 0.8)
+    P = base - reach * u_h + uniform(rng, -0.15, 0.15) * t_h
     m = 0.04
     P[0] = np.clip(P[0], fp[0] + m, fp[1] - m)
     P[1] = np.clip(P[1], fp[2] + m, fp[3] - m)
@@ -263,7 +107,7 @@ def _station_flat(rng: np.random.Generator, draw: _PartDraw) -> _Station:
             P[:2] *= 0.8 * rim / rho
     P = part.surface(part.uv_of(P[None]))[0]
     info = {"standoff_m": gap, "lateral_m": lat, "height_m": base[2], "reach_m": reach}
-    return _face(rng, P, base, _u(rng, 0.5, 0.85), info)
+    return _face(rng, P, base, uniform(rng, 0.5, 0.85), info)
 
 
 def _face(
@@ -271,35 +115,13 @@ def _face(
 ) -> _Station:
     """Yaw the base toward the target, then off it by up to ±20°."""
     to = target - base
-    dyaw = _u(rng, -np.radians(20), np.radians(20))
+    dyaw = uniform(rng, -np.radians(20), np.radians(20))
     yaw = float(np.arctan2(to[1], to[0]) + dyaw)
     return _Station(target, base, yaw, distance, {**info, "yaw_offset_rad": dyaw})
 
 
-def _paint(rng: np.random.Generator) -> dict[str, Any]:
-    dark = bool(rng.random() < 0.3)
-    rgb = rng.uniform(0.02, 0.12, 3) if dark else rng.uniform(0.15, 0.95, 3)
-    return {
-        "paint_rgb": [float(c) for c in rgb],
-        "speckle": _u(rng, 0.0, 0.15),
-        "glossy": bool(rng.random() < 0.15),
-        "dark": dark,
-    }
-
-
-def _random_surface_point(rng: np.random.Generator, draw: _PartDraw) -> F64:
-    part = draw.surface
-    assert part is not None
-    (u0, u1), (v0, v1) = part.domain()
-    for _ in range(50):
-        uv = np.array([[_u(rng, u0, u1), _u(rng, v0, v1)]])
-        if part.in_domain(uv)[0]:
-            return part.surface(uv)[0]
-    return part.surface(np.array([[0.5 * (u0 + u1), 0.5 * (v0 + v1)]]))[0]
-
-
 def _fcl(mesh: trimesh.Trimesh) -> Any:
-    from backend.planning.collision import fcl_mesh
+    from backend.planning import fcl_mesh
 
     return fcl_mesh(mesh.vertices, mesh.faces)
 
@@ -311,6 +133,7 @@ def _distance(a: Any, b: Any) -> float:
 
 
 def _obstacle_mesh(o: dict[str, Any]) -> trimesh.Trimesh:
+    mesh: trimesh.Trimesh
     if o["type"] == "box":
         mesh = trimesh.creation.box(extents=o["size"])
     else:
@@ -333,34 +156,41 @@ def _draw_obstacle(
 ) -> dict[str, Any]:
     """One obstacle near the cell point ``P`` (the target); ``out_h`` points to the robot."""
     kind = ("post", "box", "rail")[int(rng.choice(3, p=[0.4, 0.3, 0.3]))]
-    phi = _u(rng, 0.0, 2 * np.pi)
+    phi = uniform(rng, 0.0, 2 * np.pi)
     ring = np.array([np.cos(phi), np.sin(phi), 0.0])
     if kind == "post":
-        top = max(P[2] + _u(rng, -0.3, 0.4), 0.3)
-        xy = P + _u(rng, 0.3, 1.0) * ring
+        top = max(P[2] + uniform(rng, -0.3, 0.4), 0.3)
+        xy = P + uniform(rng, 0.3, 1.0) * ring
         return {
             "name": f"post_{i}",
             "type": "cylinder",
-            "radius": _u(rng, 0.025, 0.08),
+            "radius": uniform(rng, 0.025, 0.08),
             "height": top,
             "pose": {"xyz": [xy[0], xy[1], 0.5 * top], "rpy": [0.0, 0.0, 0.0]},
         }
     if kind == "box":
-        sx, sy = _u(rng, 0.1, 0.45), _u(rng, 0.1, 0.45)
-        xy = P + _u(rng, 0.25, 0.9) * ring
+        sx, sy = uniform(rng, 0.1, 0.45), uniform(rng, 0.1, 0.45)
+        xy = P + uniform(rng, 0.25, 0.9) * ring
         if table_top is not None and rng.random() < 0.5:
-            h = _u(rng, 0.05, 0.3)
+            h = uniform(rng, 0.05, 0.3)
             z = table_top + 0.5 * h
         else:
-            h = max(P[2] + _u(rng, -0.4, 0.2), 0.1)
+            h = max(P[2] + uniform(rng, -0.4, 0.2), 0.1)
             z = 0.5 * h
-        return _box(f"box_{i}", [sx, sy, h], [xy[0], xy[1], z], _u(rng, 0.0, np.pi))
-    length, cs = _u(rng, 0.8, 2.5), _u(rng, 0.03, 0.08)
+        return box_obstacle(f"box_{i}", [sx, sy, h], [xy[0], xy[1], z], uniform(rng, 0.0, np.pi))
+    length, cs = uniform(rng, 0.8, 2.5), uniform(rng, 0.03, 0.08)
     direction = along if rng.random() < 0.7 else ring
     side = np.cross([0.0, 0.0, 1.0], direction)
-    c = P + _u(rng, -0.3, 0.9) * out_h + _u(rng, -0.5, 0.5) * direction + _u(rng, -0.3, 0.3) * side
-    c[2] = max(P[2] + _u(rng, -0.3, 0.35), 0.3)
-    return _box(f"rail_{i}", [length, cs, cs], c, float(np.arctan2(direction[1], direction[0])))
+    c = (
+        P
+        + uniform(rng, -0.3, 0.9) * out_h
+        + uniform(rng, -0.5, 0.5) * direction
+        + uniform(rng, -0.3, 0.3) * side
+    )
+    c[2] = max(P[2] + uniform(rng, -0.3, 0.35), 0.3)
+    return box_obstacle(
+        f"rail_{i}", [length, cs, cs], c, float(np.arctan2(direction[1], direction[0]))
+    )
 
 
 def draw_scene(rng: np.random.Generator, name: str) -> tuple[Scene, dict[str, Any]]:
@@ -374,18 +204,18 @@ def draw_scene(rng: np.random.Generator, name: str) -> tuple[Scene, dict[str, An
         ``(scene, info)``: the validated scene and a summary of what was drawn.
     """
     kind = KINDS[int(rng.choice(len(KINDS), p=KIND_PROBABILITIES))]
-    draw = _draw_hull(rng) if kind == "wigley_hull" else _draw_flat(rng, kind)
+    draw = draw_part(rng, kind)
     st = _station_hull(rng, draw) if kind == "wigley_hull" else _station_flat(rng, draw)
-    paint = _paint(rng)
+    paint = draw_paint(rng)
     specular = [
         {
-            "at": _random_surface_point(rng, draw).tolist(),
-            "size": [_u(rng, 0.08, 0.3), _u(rng, 0.08, 0.3)],
+            "at": random_surface_point(rng, draw).tolist(),
+            "size": [uniform(rng, 0.08, 0.3), uniform(rng, 0.08, 0.3)],
             "shape": "disk" if rng.random() < 0.5 else "rect",
         }
         for _ in range(int(rng.choice(3, p=[0.5, 0.3, 0.2])))
     ]
-    part_yaw = _u(rng, -np.pi, np.pi)
+    part_yaw = uniform(rng, -np.pi, np.pi)
     T_cell_part = make_T(rpy_to_matrix([0.0, 0.0, part_yaw]), [0.0, 0.0, draw.z_cell])
 
     def to_cell(o: dict[str, Any]) -> dict[str, Any]:
@@ -461,4 +291,4 @@ def draw_scene(rng: np.random.Generator, name: str) -> tuple[Scene, dict[str, An
     return scene_from_dict(data), info
 
 
-__all__ = ["KINDS", "PART_CLEARANCE_M", "PEDESTAL_CLEARANCE_M", "PEDESTAL_RADIUS_M", "draw_scene"]
+__all__ = ["PART_CLEARANCE_M", "PEDESTAL_CLEARANCE_M", "PEDESTAL_RADIUS_M", "draw_scene"]

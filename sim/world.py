@@ -7,25 +7,25 @@ sensors share the world's Open3D ``RaycastingScene``, built once.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
-from backend.core.transforms import invert_T, rotate_vectors, transform_points
+from backend.core.arrays import F64
+from backend.core.transforms import invert_T, transform_points
 
 from .errors import SceneError
 from .parts import PART_KINDS, Decorations, DefectSpec, HoleSpec, MarkerSpec, Part, PatchSpec
 from .parts.part import value_noise
 from .scene import ObstacleModel, Scene
 from .structure import DefectKind
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,7 @@ def make_part(scene: Scene) -> Part:
 
 
 def _obstacle_mesh(o: ObstacleModel, source_dir: str | None) -> trimesh.Trimesh:
+    mesh: trimesh.Trimesh
     if o.type == "box":
         assert o.size is not None
         mesh = trimesh.creation.box(extents=o.size)
@@ -103,9 +104,23 @@ def _obstacle_mesh(o: ObstacleModel, source_dir: str | None) -> trimesh.Trimesh:
                 f"obstacle {o.name!r}: cannot load mesh {str(path)!r}: {exc}"
             ) from None
         mesh = loaded.copy()
-        mesh.apply_scale(o.scale)
+        cast(Any, mesh).apply_scale(o.scale)  # trimesh's apply_scale has no type hints
     mesh.apply_transform(o.pose.matrix())
     return mesh
+
+
+def raycasting_scene(meshes: Sequence[trimesh.Trimesh]) -> o3d.t.geometry.RaycastingScene:
+    """An Open3D ray-casting scene of triangle meshes; mesh i gets geometry id i.
+
+    Open3D works in float32: vertices are rounded to it.
+    """
+    rc = o3d.t.geometry.RaycastingScene()
+    for m in meshes:
+        rc.add_triangles(
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(m.vertices, dtype=np.float32)),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(m.faces, dtype=np.uint32)),
+        )
+    return rc
 
 
 class World:
@@ -150,19 +165,13 @@ class World:
         return mesh
 
     def _make_raycaster(self, *, include_part: bool) -> o3d.t.geometry.RaycastingScene:
-        rc = o3d.t.geometry.RaycastingScene()
-        meshes = [self.part_mesh_cell] + [o.mesh for o in self.obstacles]
-        for i, m in enumerate(meshes):
-            if i == 0 and not include_part:
-                # Keep ids aligned: a degenerate far-away triangle stands in for the part.
-                m = trimesh.Trimesh(
-                    [[1e6, 1e6, 1e6], [1e6, 1e6 + 1e-3, 1e6], [1e6, 1e6, 1e6 + 1e-3]], [[0, 1, 2]]
-                )
-            rc.add_triangles(
-                o3d.core.Tensor.from_numpy(np.ascontiguousarray(m.vertices, dtype=np.float32)),
-                o3d.core.Tensor.from_numpy(np.ascontiguousarray(m.faces, dtype=np.uint32)),
+        part = self.part_mesh_cell
+        if not include_part:
+            # Keep ids aligned: a degenerate far-away triangle stands in for the part.
+            part = trimesh.Trimesh(
+                [[1e6, 1e6, 1e6], [1e6, 1e6 + 1e-3, 1e6], [1e6, 1e6, 1e6 + 1e-3]], [[0, 1, 2]]
             )
-        return rc
+        return raycasting_scene([part] + [o.mesh for o in self.obstacles])
 
     @cached_property
     def _empty_raycaster(self) -> o3d.t.geometry.RaycastingScene:
@@ -233,17 +242,21 @@ class World:
         mesh.apply_transform(self.T_base_cell(station))
         return mesh
 
+    def scene_meshes_in_base(self, station: int) -> list[trimesh.Trimesh]:
+        """The part, then every obstacle (the floor included), in station ``station``'s
+        base frame."""
+        T = self.T_base_cell(station)
+        meshes = [self.part_mesh_in_base(station)]
+        for o in self.obstacles:
+            m = o.mesh.copy()
+            m.apply_transform(T)
+            meshes.append(m)
+        return meshes
+
     def markers_in_base(self, station: int) -> list[MarkerTruth]:
         """Marker corners in station ``station``'s base frame."""
         T = self.T_base_cell(station)
         return [MarkerTruth(m.payload, transform_points(T, m.corners_cell)) for m in self.markers]
-
-    def marker_normals_cell(self) -> F64:
-        """Outward normals (M, 3) of the markers in the cell frame."""
-        if not self.part.markers:
-            return np.zeros((0, 3))
-        n = np.stack([m.T_part_marker[:3, 2] for m in self.part.markers])
-        return rotate_vectors(self.T_cell_part, n)
 
 
 def affine(T: F64, points: F64) -> F64:

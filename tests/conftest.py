@@ -1,5 +1,7 @@
 """Shared fixtures: external services that tests skip without, or fail without in CI.
 
+The migrated databases (``db_url``, ``factory``) come from the plugin :mod:`tests.databases`.
+
 With ``HULLSCAN_REQUIRE_SERVICES=1`` (set by ``.ci/run``) a missing PostgreSQL,
 Redis or Chromium fails the run instead of skipping it.
 """
@@ -14,6 +16,8 @@ from collections.abc import Iterator
 from urllib.parse import urlparse
 
 import pytest
+
+pytest_plugins = ["tests.databases"]
 
 POSTGRES_URL = os.environ.get(
     "HULLSCAN_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"

@@ -25,7 +25,7 @@ def build_services(settings: Settings) -> Services:
     engine = make_engine(settings.resolved_database_url)
     session_factory = make_session_factory(engine)
     store = ArtifactStore.from_settings(settings)
-    jobs = make_backend(settings=settings, session_factory=session_factory, store=store)
+    jobs = make_backend(settings=settings, session_factory=session_factory)
     return Services(settings=settings, session_factory=session_factory, store=store, jobs=jobs)
 
 
@@ -72,6 +72,6 @@ def _include_resource_routers(app: FastAPI) -> None:
 
 def _mount_operator_pages(app: FastAPI) -> None:
     """The static pages at ``/`` (they call this same API from the browser)."""
-    from frontend.web import mount_static
+    from frontend import mount_static
 
     mount_static(app)

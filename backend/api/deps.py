@@ -5,26 +5,32 @@ from __future__ import annotations
 import hmac
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
-
-if TYPE_CHECKING:
-    from backend.storage import ArtifactStore
+from backend.jobs import JobBackend
+from backend.storage import ArtifactStore
 
 
 @dataclass
 class Services:
-    """Process-wide services built once by the app's lifespan."""
+    """Process-wide services built once by the app's lifespan.
+
+    Attributes:
+        settings: The service's settings.
+        session_factory: Database sessions of the API process.
+        store: The artifact store (limited to ``settings.max_upload_bytes`` per artifact).
+        jobs: The job backend that runs submitted jobs and carries their events.
+    """
 
     settings: Settings
     session_factory: sessionmaker[Session]
     store: ArtifactStore
-    jobs: Any  # backend.jobs.engine.JobBackend (kept loose to avoid an import cycle)
+    jobs: JobBackend
 
 
 def get_services(request: Request) -> Services:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated
 
 import typer
@@ -36,6 +37,19 @@ def _fail(exc: Exception) -> typer.Exit:
     return typer.Exit(code=1)
 
 
+def _migrate(url: str | None, revision: str, step: Callable[[str, str], None]) -> None:
+    """Run ``step(url, revision)`` and report the revision the database is at afterwards."""
+    from backend.db import migrate
+
+    target = _url(url)
+    try:
+        step(target, revision)
+        now = migrate.current(target)
+    except Exception as exc:
+        raise _fail(exc) from exc
+    typer.echo(f"{_shown(target)}: at revision {now or 'base'}")
+
+
 @app.command()
 def upgrade(
     url: UrlOption = None,
@@ -44,13 +58,7 @@ def upgrade(
     """Migrate the database up to REVISION (default: the newest)."""
     from backend.db import migrate
 
-    target = _url(url)
-    try:
-        migrate.upgrade(target, revision)
-        now = migrate.current(target)
-    except Exception as exc:
-        raise _fail(exc) from exc
-    typer.echo(f"{_shown(target)}: at revision {now}")
+    _migrate(url, revision, migrate.upgrade)
 
 
 @app.command()
@@ -61,13 +69,7 @@ def downgrade(
     """Migrate the database down to REVISION."""
     from backend.db import migrate
 
-    target = _url(url)
-    try:
-        migrate.downgrade(target, revision)
-        now = migrate.current(target)
-    except Exception as exc:
-        raise _fail(exc) from exc
-    typer.echo(f"{_shown(target)}: at revision {now or 'base'}")
+    _migrate(url, revision, migrate.downgrade)
 
 
 @app.command()

@@ -121,7 +121,6 @@ def _print_job(job: dict[str, Any]) -> None:
 def _follow(api: _Api, job: dict[str, Any]) -> dict[str, Any]:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    last = job
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -138,8 +137,8 @@ def _follow(api: _Api, job: dict[str, Any]) -> dict[str, Any]:
                 bar.update(task, completed=float(event.get("progress") or 0.0), stage=label)
             if kind == "state" and event.get("state") in FINAL:
                 break
-    last = api.request("GET", f"/jobs/{job['id']}")
-    return last
+    final: dict[str, Any] = api.request("GET", f"/jobs/{job['id']}")
+    return final
 
 
 @app.command()

@@ -116,8 +116,7 @@ def register(app: typer.Typer) -> None:
         from backend.core.errors import HullscanError
         from backend.perception.capture import load_capture
         from backend.perception.roi import load_roi
-        from backend.planning.cell import load_cell
-        from backend.planning.plan import make_plan
+        from backend.planning import load_cell, make_plan
 
         console = Console(stderr=True)
         try:

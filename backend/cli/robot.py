@@ -22,8 +22,14 @@ def export(
 
     Prints the files written, then the joint ranges both models carry.
     """
-    from backend.robot import UR10E, RobotError, load_tool_calibration, mjcf_string, urdf_string
-    from backend.robot.description import JOINT_RANGES_SOURCE
+    from backend.robot import (
+        JOINT_RANGES_SOURCE,
+        UR10E,
+        RobotError,
+        load_tool_calibration,
+        mjcf_string,
+        urdf_string,
+    )
 
     try:
         cal = load_tool_calibration(tool)

@@ -7,6 +7,7 @@ directory (:func:`write_scan_dir`). Only ``backend.hardware`` Protocols are used
 """
 
 from .acquisition import TriggeredProbe as TriggeredProbe
+from .config import ScanConfig as ScanConfig
 from .errors import ControlError as ControlError
 from .errors import PlanFormatError as PlanFormatError
 from .errors import ProtectiveStopError as ProtectiveStopError
@@ -31,7 +32,6 @@ from .recorder import Recorder as Recorder
 from .safety import SafetyLimits as SafetyLimits
 from .safety import check_limits as check_limits
 from .scanner import ContactScanner as ContactScanner
-from .scanner import ScanConfig as ScanConfig
 from .scanner import ScanResult as ScanResult
 from .timing import LoopTimer as LoopTimer
 from .translation import TangentStep as TangentStep

@@ -18,10 +18,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-from numpy.typing import NDArray
-
-F64 = NDArray[np.float64]
+from backend.core.arrays import F64
 
 
 def angle_between(a: F64, b: F64) -> float:

@@ -11,11 +11,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from backend.core.arrays import F64
 from backend.core.transforms import so3_exp, so3_log
-
-F64 = NDArray[np.float64]
 
 
 def laser_plane_normal_tcp(points_tcp: ArrayLike) -> F64 | None:

@@ -1,12 +1,13 @@
 """The part of a plan the scan controller executes (see docs/scan-format.md).
 
 Accepted: the planner's ``plan.json`` version 2 (docs/plan-format.md; validated with
-:class:`backend.planning.document.PlanDocument`; its approach, transfers and in-contact
-steps are executed as planned), or — plans of other sources and version 1 — any mapping with
-``waypoints`` as a list of ``{"p": [x, y, z], "n": [nx, ny, nz], "segment": k}`` (or
-arrays ``p``/``n``/``segment``), optional ``tool_poses`` (N, 4, 4), ``joint_path`` (N, 6)
-and ``approach`` (``{"joint_path" | "path": [[6 angles], ...]}`` or a list of
-configurations; a final configuration equal to ``joint_path[0]`` is dropped).
+:class:`backend.formats.PlanDocument`; its approach, transfers and in-contact steps are
+executed as planned), or — plans of other sources and version 1 — a
+:class:`backend.formats.WaypointPlanDocument`: ``waypoints`` as a list of ``{"p": [x, y,
+z], "n": [nx, ny, nz], "segment": k}`` (or arrays ``p``/``n``/``segment``), optional
+``tool_poses`` (N, 4, 4), ``joint_path`` (N, 6) and ``approach`` (``{"joint_path" |
+"path": [[6 angles], ...]}`` or a list of configurations; a final configuration equal to
+``joint_path[0]`` is dropped).
 Everything is in the robot base frame of the station, metres, outward normals.
 """
 
@@ -15,14 +16,18 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import BaseModel, ValidationError
+
+from backend.core.arrays import F64
+from backend.formats import PlanDocument, WaypointPlanDocument, first_error, is_plan_v2
 
 from .errors import PlanFormatError
 
-F64 = NDArray[np.float64]
+_Model = TypeVar("_Model", bound=BaseModel)
 
 
 @dataclass(frozen=True)
@@ -92,36 +97,28 @@ class ScanPlan:
         return float(np.linalg.norm(np.diff(self.points_base, axis=0), axis=1).sum())
 
 
-def _array(value: Any, shape_tail: tuple[int, ...], name: str) -> F64:
+def _validated(model: type[_Model], data: Any) -> _Model:
+    """``data`` validated by a document model; the first error as a PlanFormatError."""
     try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise PlanFormatError(f"{name} must be numbers", field=name) from None
-    if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail or not np.all(np.isfinite(a)):
-        raise PlanFormatError(
-            f"{name} must be finite with shape (N, {', '.join(map(str, shape_tail))}), "
-            f"got {a.shape}",
-            field=name,
-        )
-    return a
-
-
-def _from_v2(data: dict[str, Any]) -> ScanPlan:
-    from pydantic import ValidationError
-
-    from backend.planning.document import PlanDocument
-
-    try:
-        doc = PlanDocument.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err["loc"]) or "plan"
-        raise PlanFormatError(f"plan.json {where}: {err['msg']}", field=where) from None
-    P = np.array([w.p for w in doc.waypoints], dtype=np.float64)
-    N = np.array([w.n for w in doc.waypoints], dtype=np.float64)
+        where, msg = first_error(exc)
+        raise PlanFormatError(
+            f"plan.json {where}: {msg}" if where else f"plan.json: {msg}", field=where or "plan"
+        ) from None
+
+
+def _unit_normals(n: list[Any]) -> F64:
+    N = np.asarray(n, dtype=np.float64).reshape(-1, 3)
     norms = np.linalg.norm(N, axis=1)
     if np.any(norms < 1e-9):
         raise PlanFormatError("waypoint normals must be non-zero", field="waypoints.n")
+    return np.asarray(N / norms[:, None], dtype=np.float64)
+
+
+def _from_v2(data: dict[str, Any]) -> ScanPlan:
+    doc = _validated(PlanDocument, data)
+    P = np.array([w.p for w in doc.waypoints], dtype=np.float64)
     ap = doc.approach
     transfers = {
         t.before: PlannedTransfer(
@@ -134,7 +131,7 @@ def _from_v2(data: dict[str, Any]) -> ScanPlan:
     }
     return ScanPlan(
         points_base=P,
-        normals_base=N / norms[:, None],
+        normals_base=_unit_normals([w.n for w in doc.waypoints]),
         segment=np.array([w.segment for w in doc.waypoints], dtype=np.int64),
         tool_poses=np.asarray(doc.tool_poses, dtype=np.float64),
         joint_path=np.asarray(doc.joint_path, dtype=np.float64),
@@ -147,69 +144,36 @@ def _from_v2(data: dict[str, Any]) -> ScanPlan:
     )
 
 
-def plan_from_dict(data: dict[str, Any]) -> ScanPlan:
-    """Parse a plan mapping (see the module docstring).
-
-    Raises:
-        PlanFormatError: Missing or malformed fields.
-    """
-    from backend.planning.document import is_plan_v2
-
-    if is_plan_v2(data):
-        return _from_v2(data)
-    if not isinstance(data, dict) or "waypoints" not in data:
-        raise PlanFormatError("a plan needs 'waypoints'", field="waypoints")
-    wp = data["waypoints"]
-    if isinstance(wp, dict):
-        p, n = wp.get("p"), wp.get("n")
-        seg = wp.get("segment", np.zeros(len(p or [])))
-    elif isinstance(wp, list) and all(isinstance(w, dict) for w in wp):
-        try:
-            p = [w["p"] for w in wp]
-            n = [w["n"] for w in wp]
-        except KeyError as exc:
-            raise PlanFormatError(
-                f"every waypoint needs {exc.args[0]!r}", field="waypoints"
-            ) from None
-        seg = [w.get("segment", 0) for w in wp]
-    else:
-        raise PlanFormatError(
-            "waypoints must be a list of {p, n, segment} or arrays", field="waypoints"
-        )
-    P = _array(p, (3,), "waypoints.p")
-    N = _array(n, (3,), "waypoints.n")
-    if len(P) == 0 or len(N) != len(P):
-        raise PlanFormatError(
-            f"waypoints need as many normals as points and at least one, got {len(P)} and {len(N)}",
-            field="waypoints",
-        )
-    norms = np.linalg.norm(N, axis=1)
-    if np.any(norms < 1e-9):
-        raise PlanFormatError("waypoint normals must be non-zero", field="waypoints.n")
-    N = N / norms[:, None]
-    S = np.asarray(seg, dtype=np.int64).reshape(-1)
-    if len(S) != len(P):
-        raise PlanFormatError(
-            "waypoints.segment must have one entry per waypoint", field="waypoints"
-        )
-    tool = data.get("tool_poses")
-    T = None if tool is None else _array(tool, (4, 4), "tool_poses")
-    if T is not None and len(T) != len(P):
-        raise PlanFormatError(
-            f"tool_poses has {len(T)} poses for {len(P)} waypoints", field="tool_poses"
-        )
-    jp = data.get("joint_path")
-    Q = None if jp is None or len(jp) == 0 else _array(jp, (6,), "joint_path")
-    ap = data.get("approach")
-    if isinstance(ap, dict):
-        # Our fixtures write "joint_path", the planner's plan.json "path".
-        ap = ap.get("joint_path", ap.get("path", []))
-    A = np.zeros((0, 6)) if ap is None or len(ap) == 0 else _array(ap, (6,), "approach")
+def _from_v1(data: Any) -> ScanPlan:
+    doc = _validated(WaypointPlanDocument, data)
+    P = np.array([w.p for w in doc.waypoints], dtype=np.float64)
+    T = None if doc.tool_poses is None else np.asarray(doc.tool_poses, dtype=np.float64)
+    Q = None if not doc.joint_path else np.asarray(doc.joint_path, dtype=np.float64)
+    path = doc.approach_path
+    A = np.asarray(path, dtype=np.float64).reshape(-1, 6) if path else np.zeros((0, 6))
     if Q is not None and len(A) > 1 and np.allclose(A[-1], Q[0], atol=1e-6):
-        # The planner's approach ends at the start configuration *on* the surface; the
+        # A planner-style approach ends at the start configuration *on* the surface; the
         # controller goes to a standoff above it and couples along the normal instead.
         A = A[:-1]
-    return ScanPlan(P, N, S, T, Q, A)
+    return ScanPlan(
+        P,
+        _unit_normals([w.n for w in doc.waypoints]),
+        np.array([w.segment for w in doc.waypoints], dtype=np.int64),
+        T,
+        Q,
+        A,
+    )
+
+
+def plan_from_dict(data: Any) -> ScanPlan:
+    """Parse a plan document (see the module docstring): version 2 by
+    :class:`backend.formats.PlanDocument`, anything else by
+    :class:`backend.formats.WaypointPlanDocument`.
+
+    Raises:
+        PlanFormatError: Missing or malformed fields, naming the first one.
+    """
+    return _from_v2(data) if is_plan_v2(data) else _from_v1(data)
 
 
 def load_plan(path: str | Path) -> ScanPlan:

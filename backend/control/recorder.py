@@ -8,9 +8,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.hardware import AScan, LaserReading, RobotState
-
-F64 = NDArray[np.float64]
 
 STAGES: tuple[str, ...] = ("approach", "couple", "settle", "scan", "transfer", "retract")
 """Stage codes stored in ``telemetry['stage']`` (index into this tuple)."""

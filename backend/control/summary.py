@@ -7,10 +7,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
+
 from .recorder import STAGES
 from .scanner import ScanResult
 
-F64 = NDArray[np.float64]
 SCAN = STAGES.index("scan")
 
 

@@ -12,9 +12,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-F64 = NDArray[np.float64]
+from backend.core.arrays import F64
 
 
 class TangentStep(NamedTuple):
@@ -79,7 +79,7 @@ def along_track_distance(p_tcp: ArrayLike, p_waypoint: ArrayLike, velocity: Arra
         return float("inf")
     d = np.asarray(p_waypoint, dtype=np.float64) - np.asarray(p_tcp, dtype=np.float64)
     d0, d1, d2 = d.tolist()
-    return (d0 * v0 + d1 * v1 + d2 * v2) / n
+    return float((d0 * v0 + d1 * v1 + d2 * v2) / n)
 
 
 def waypoint_reached(distance_m: float, along_m: float, stop_radius_m: float) -> bool:

@@ -8,9 +8,9 @@ All functions accept a leading batch dimension where the docstring says ``(..., 
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-F64 = NDArray[np.float64]
+from backend.core.arrays import F64
 
 
 def make_T(R: ArrayLike, p: ArrayLike) -> F64:
@@ -67,7 +67,8 @@ def so3_exp(omega: ArrayLike) -> F64:
     a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
     eye = np.broadcast_to(np.eye(3), K.shape)
-    return eye + a * K + b * (K @ K)
+    R: F64 = eye + a * K + b * (K @ K)
+    return R
 
 
 def so3_log(R: ArrayLike) -> F64:

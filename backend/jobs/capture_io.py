@@ -7,6 +7,7 @@ Used by the upload route and by jobs that create (``sim.capture``) or read
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -17,20 +18,45 @@ from backend.db.models.capture import Capture as CaptureRow
 from backend.perception.capture import Capture, parse_capture
 from backend.storage import ArtifactStore
 
+CAPTURE_MEDIA_TYPES = {
+    "rgb.png": "image/png",
+    "depth.png": "image/png",
+    "camera.json": "application/json",
+}
+"""The files of the capture format (docs/capture-format.md) and their media types."""
+
+
+def parse_capture_files(files: Mapping[str, bytes]) -> Capture:
+    """The validated capture of the files ``rgb.png``, ``depth.png`` and ``camera.json``.
+
+    Raises:
+        CaptureError: A file is malformed (names the file or key).
+    """
+    return parse_capture(
+        rgb_png=files["rgb.png"], depth_png=files["depth.png"], camera_json=files["camera.json"]
+    )
+
 
 def save_capture_files(
     session: Session,
     store: ArtifactStore,
+    files: Mapping[str, bytes],
     *,
-    rgb_png: bytes,
-    depth_png: bytes,
-    camera_json: bytes,
     source: str,
     part_id: str | None = None,
     session_id: str | None = None,
     station_id: str | None = None,
 ) -> CaptureRow:
     """Validate a capture's three files, store them and insert the capture row.
+
+    Args:
+        session: Database session (the caller commits).
+        store: Where the files' bytes go.
+        files: The bytes of each file of :data:`CAPTURE_MEDIA_TYPES`, by file name.
+        source: How the capture was taken (``"upload"``, ``"simulator"``).
+        part_id: The part it shows, if known.
+        session_id: The inspection session it belongs to, if any.
+        station_id: The station it was taken from, if any.
 
     Everything is validated before anything is written; the row and its artifact rows are
     flushed in the caller's transaction (so a later failure rolls them back together).
@@ -39,14 +65,10 @@ def save_capture_files(
         CaptureError: A file is malformed (names the file or key).
         RecordNotFoundError: ``part_id``/``session_id``/``station_id`` does not exist.
     """
-    capture = parse_capture(rgb_png=rgb_png, depth_png=depth_png, camera_json=camera_json)
+    capture = parse_capture_files(files)
     digests = {}
-    for name, data, media in (
-        ("rgb.png", rgb_png, "image/png"),
-        ("depth.png", depth_png, "image/png"),
-        ("camera.json", camera_json, "application/json"),
-    ):
-        info = store.put_bytes(data)
+    for name, media in CAPTURE_MEDIA_TYPES.items():
+        info = store.put_bytes(files[name])
         crud.register_artifact(session, info=info, media_type=media, original_name=name)
         digests[name] = info.digest
     K = capture.intrinsics.K
@@ -104,7 +126,4 @@ def capture_files(session: Session, store: ArtifactStore, *, capture_id: str) ->
 
 def load_capture(session: Session, store: ArtifactStore, *, capture_id: str) -> Capture:
     """The validated :class:`~backend.perception.capture.Capture` of a stored capture."""
-    files = capture_files(session, store, capture_id=capture_id)
-    return parse_capture(
-        rgb_png=files["rgb.png"], depth_png=files["depth.png"], camera_json=files["camera.json"]
-    )
+    return parse_capture_files(capture_files(session, store, capture_id=capture_id))

@@ -5,18 +5,16 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
+from backend.storage import ArtifactStore
 
 from . import lifecycle
 from .errors import JobCancelled, JobError, JobLost, JobTimedOut
 from .events import EventPublisher, progress_event, telemetry_event
-
-if TYPE_CHECKING:
-    from backend.storage import ArtifactStore
 
 PERSIST_INTERVAL_S = 0.5
 """Shortest time between two progress writes to the database, in [s]."""
@@ -45,7 +43,7 @@ class JobContext:
         attempt: int,
         settings: Settings,
         session_factory: sessionmaker[Session],
-        store: ArtifactStore | Any,
+        store: ArtifactStore,
         events: EventPublisher,
         timeout_s: float,
     ) -> None:

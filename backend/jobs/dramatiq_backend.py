@@ -21,7 +21,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import dramatiq
@@ -30,11 +30,14 @@ from dramatiq.middleware import TimeLimit, default_middleware
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
+from backend.db.session import make_engine, make_session_factory
 
 from . import lifecycle
 from .errors import JobTimedOut
 from .events import RedisEventBus
 from .monitor import HeartbeatMonitor
+from .runner import make_worker_id, run_claimed
+from .worker import WorkerServices, worker_services
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +56,8 @@ def default_queue_name() -> str:
 def make_broker(settings: Settings, queue_name: str) -> RedisBroker:
     """A Redis broker with hullscan's middleware (no dramatiq retries or time limit)."""
     middleware = [m() for m in default_middleware if m is not TimeLimit]
-    broker = RedisBroker(
+    new_broker: Callable[..., RedisBroker] = RedisBroker  # its __init__ is not annotated
+    broker = new_broker(
         url=settings.broker_url,
         middleware=middleware,
         # Prefetched messages of a dead worker come back after this (ms); keep it near ours.
@@ -63,11 +67,8 @@ def make_broker(settings: Settings, queue_name: str) -> RedisBroker:
     return broker
 
 
-def _send(broker: RedisBroker, job_id: str, queue_name: str) -> None:
-    broker.enqueue(job_message(job_id, queue_name))
-
-
 def job_message(job_id: str, queue_name: str) -> dramatiq.Message[Any]:
+    """The ``hullscan_run_job(job_id)`` message for ``queue_name``."""
     return dramatiq.Message(
         queue_name=queue_name, actor_name=ACTOR_NAME, args=(job_id,), kwargs={}, options={}
     )
@@ -78,8 +79,8 @@ class DramatiqBackend:
 
     Args:
         settings: ``broker_url`` and heartbeat settings.
-        session_factory: Database sessions.
-        store: Artifact store (unused in the API process; workers open their own).
+        session_factory: Database sessions (workers open their own, and their artifact store,
+            with :func:`~backend.jobs.worker.worker_services`).
         queue_name: Queue to use; :func:`default_queue_name` when omitted.
     """
 
@@ -88,12 +89,10 @@ class DramatiqBackend:
         *,
         settings: Settings,
         session_factory: sessionmaker[Session],
-        store: Any,
         queue_name: str | None = None,
     ) -> None:
         self.settings = settings
         self.session_factory = session_factory
-        self.store = store
         self.queue_name = queue_name or default_queue_name()
         self.broker = make_broker(settings, self.queue_name)
         self.events = RedisEventBus(settings.broker_url)
@@ -158,15 +157,8 @@ def interrupt_after(timeout_s: float) -> Iterator[None]:
             ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), None)
 
 
-def _declare_actor(
-    broker: RedisBroker,
-    queue_name: str,
-    settings: Settings,
-    factory: sessionmaker[Session],
-    store: Any,
-) -> None:
-    from .runner import make_worker_id, run_claimed
-
+def _declare_actor(broker: RedisBroker, queue_name: str, services: WorkerServices) -> None:
+    settings, factory = services.settings, services.session_factory
     events = RedisEventBus(settings.broker_url)
 
     def hullscan_run_job(job_id: str) -> None:
@@ -179,7 +171,11 @@ def _declare_actor(
         timeout = claim.timeout_s or settings.job_timeout_s
         with interrupt_after(timeout):
             run_claimed(
-                claim, settings=settings, session_factory=factory, store=store, events=events
+                claim,
+                settings=settings,
+                session_factory=factory,
+                store=services.store,
+                events=events,
             )
 
     declare = dramatiq.actor(
@@ -190,31 +186,24 @@ def _declare_actor(
 
 def worker_process_main(settings: Settings, queue_name: str, threads: int) -> None:
     """One worker process: dramatiq consumer threads running jobs until SIGTERM."""
-    from backend.db.session import make_engine, make_session_factory
-
-    from .engine import open_store
-    from .kinds import load_kinds
-
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    load_kinds()
-    engine = make_engine(settings.resolved_database_url)
-    factory = make_session_factory(engine)
-    broker = make_broker(settings, queue_name)
-    _declare_actor(broker, queue_name, settings, factory, open_store(settings))
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    worker = dramatiq.Worker(broker, queues={queue_name}, worker_threads=threads)
-    worker.queue_prefetch = threads  # no job waits in a buffer of a worker that may die
-    worker.start()
-    log.info("dramatiq worker %d consuming %r with %d thread(s)", os.getpid(), queue_name, threads)
-    try:
-        while not stop.wait(1.0):
-            pass
-    finally:
-        worker.stop(timeout=5000)
-        broker.close()
-        engine.dispose()
+    with worker_services(settings) as services:
+        broker = make_broker(settings, queue_name)
+        _declare_actor(broker, queue_name, services)
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        worker = dramatiq.Worker(broker, queues={queue_name}, worker_threads=threads)
+        worker.queue_prefetch = threads  # no job waits in a buffer of a worker that may die
+        worker.start()
+        log.info(
+            "dramatiq worker %d consuming %r with %d thread(s)", os.getpid(), queue_name, threads
+        )
+        try:
+            while not stop.wait(1.0):
+                pass
+        finally:
+            worker.stop(timeout=5000)
+            broker.close()
 
 
 def run_worker(*, settings: Settings, processes: int, threads: int, queue_name: str) -> int:
@@ -225,8 +214,6 @@ def run_worker(*, settings: Settings, processes: int, threads: int, queue_name: 
     Returns:
         The exit code (0 after an orderly stop).
     """
-    from backend.db.session import make_engine, make_session_factory
-
     ctx = mp.get_context("spawn")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -242,12 +229,16 @@ def run_worker(*, settings: Settings, processes: int, threads: int, queue_name: 
     engine = make_engine(settings.resolved_database_url)
     factory = make_session_factory(engine)
     broker = make_broker(settings, queue_name)
+
+    def requeue(job_id: str) -> None:
+        broker.enqueue(job_message(job_id, queue_name))
+
     events = RedisEventBus(settings.broker_url)
     monitor = HeartbeatMonitor(
         settings=settings,
         session_factory=factory,
         events=events,
-        on_requeue=lambda job_id: _send(broker, job_id, queue_name),
+        on_requeue=requeue,
         enforce_timeouts=True,
     )
     procs = [spawn() for _ in range(processes)]

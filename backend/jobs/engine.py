@@ -6,8 +6,7 @@ Both backends offer the same small interface: ``start()``, ``stop()``, ``enqueue
 
 from __future__ import annotations
 
-import logging
-from typing import Any, Protocol
+from typing import Protocol
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -15,8 +14,7 @@ from backend.core.settings import Settings
 
 from .errors import JobError
 from .events import EventBus
-
-log = logging.getLogger(__name__)
+from .kinds import load_kinds
 
 
 class JobBackend(Protocol):
@@ -40,35 +38,26 @@ class JobBackend(Protocol):
         ...
 
 
-def make_backend(
-    *, settings: Settings, session_factory: sessionmaker[Session], store: Any
-) -> JobBackend:
+def make_backend(*, settings: Settings, session_factory: sessionmaker[Session]) -> JobBackend:
     """The backend named by ``settings.job_backend``.
+
+    Its worker processes open their own database sessions and artifact store
+    (:func:`~backend.jobs.worker.worker_services`).
 
     Args:
         settings: Service settings.
         session_factory: Database sessions of this process.
-        store: The artifact store.
 
     Raises:
         JobError: Unknown backend name.
     """
-    from .kinds import load_kinds
-
     load_kinds()
     if settings.job_backend == "inline":
         from .inline import InlineBackend
 
-        return InlineBackend(settings=settings, session_factory=session_factory, store=store)
+        return InlineBackend(settings=settings, session_factory=session_factory)
     if settings.job_backend == "dramatiq":
         from .dramatiq_backend import DramatiqBackend
 
-        return DramatiqBackend(settings=settings, session_factory=session_factory, store=store)
+        return DramatiqBackend(settings=settings, session_factory=session_factory)
     raise JobError(f"unknown job backend {settings.job_backend!r}; use 'inline' or 'dramatiq'")
-
-
-def open_store(settings: Settings) -> Any:
-    """The artifact store of a worker process (rooted at ``settings.artifact_dir``)."""
-    from backend.storage import ArtifactStore
-
-    return ArtifactStore(settings.resolved_artifact_dir)

@@ -104,7 +104,7 @@ class Subscription(Protocol):
 class EventBus(EventPublisher, Protocol):
     """Publish from any thread; subscribe from asyncio code."""
 
-    def subscribe(self, job_id: str) -> Any:
+    def subscribe(self, job_id: str) -> contextlib.AbstractAsyncContextManager[Subscription]:
         """An async context manager yielding a :class:`Subscription` for ``job_id``."""
         ...
 

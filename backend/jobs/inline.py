@@ -27,7 +27,6 @@ import threading
 import time
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
-from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -36,6 +35,8 @@ from backend.core.settings import Settings
 from . import lifecycle
 from .events import Event, LocalEventBus, state_event
 from .monitor import HeartbeatMonitor, timeout_grace_s
+from .runner import make_worker_id, run_claimed
+from .worker import worker_services
 
 log = logging.getLogger(__name__)
 
@@ -71,8 +72,8 @@ class InlineBackend:
 
     Args:
         settings: ``job_workers``, heartbeat and timeout settings.
-        session_factory: Database sessions of the API process (its URL is given to workers).
-        store: The artifact store (workers open their own on ``settings.artifact_dir``).
+        session_factory: Database sessions of the API process (its URL is given to workers,
+            which open their own artifact store with :func:`~backend.jobs.worker.worker_services`).
         stop_wait_s: How long :meth:`stop` lets running jobs finish before terminating, in [s].
     """
 
@@ -81,13 +82,11 @@ class InlineBackend:
         *,
         settings: Settings,
         session_factory: sessionmaker[Session],
-        store: Any,
         stop_wait_s: float = STOP_WAIT_S,
     ) -> None:
         self.stop_wait_s = stop_wait_s
         self.settings = settings
         self.session_factory = session_factory
-        self.store = store
         self.events = LocalEventBus()
         self._db_url = _engine_url(session_factory)
         self._ctx = mp.get_context("spawn")
@@ -326,36 +325,23 @@ def _drain(wake: mpc.Connection, timeout: float) -> bool:
 def _worker_main(
     settings: Settings, db_url: str, events: mpc.Connection, wake: mpc.Connection, parent_pid: int
 ) -> None:
-    from backend.db.session import make_engine, make_session_factory
-
-    from .engine import open_store
-    from .kinds import load_kinds
-    from .runner import make_worker_id, run_claimed
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the API, which stops us
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    load_kinds()
-    engine = make_engine(db_url)
-    factory = make_session_factory(engine)
-    store = open_store(settings)
     sink = _PipeSink(events)
     worker_id = make_worker_id("inline")
-    try:
+    with worker_services(settings, database_url=db_url) as services:
         quit_seen = False
         while not quit_seen and os.getppid() == parent_pid:
             quit_seen = _drain(wake, POLL_S)
             while not quit_seen:
-                claim = lifecycle.claim_next(factory, worker_id=worker_id)
+                claim = lifecycle.claim_next(services.session_factory, worker_id=worker_id)
                 if claim is None:
                     break
                 run_claimed(
                     claim,
                     settings=settings,
-                    session_factory=factory,
-                    store=store,
+                    session_factory=services.session_factory,
+                    store=services.store,
                     events=sink,
                     use_alarm=True,
                 )
                 quit_seen = _drain(wake, 0.0)
-    finally:
-        engine.dispose()

@@ -12,7 +12,7 @@ from .context import JobContext
 from .registry import job_kind
 
 if TYPE_CHECKING:
-    from backend.planning.cell import CellDescription
+    from backend.planning import CellDescription
 
 
 class PlanOptions(BaseModel):
@@ -46,8 +46,7 @@ class PlanParams(BaseModel):
     @classmethod
     def _valid_cell(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
         if v is not None:
-            from backend.planning.cell import parse_cell
-            from backend.planning.errors import PlanInputError
+            from backend.planning import PlanInputError, parse_cell
 
             try:
                 parse_cell(v, source="cell")
@@ -59,7 +58,7 @@ class PlanParams(BaseModel):
         """The validated cell description, or None."""
         if self.cell is None:
             return None
-        from backend.planning.cell import parse_cell
+        from backend.planning import parse_cell
 
         return parse_cell(self.cell)
 
@@ -76,7 +75,7 @@ def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
     from backend.db import crud
     from backend.perception.capture import load_capture
     from backend.perception.roi import parse_roi
-    from backend.planning.plan import make_plan
+    from backend.planning import make_plan
 
     from .capture_io import load_capture as load_stored_capture
 

@@ -88,7 +88,8 @@ def _load_plan_json(ctx: JobContext, ref: str) -> tuple[dict[str, Any], str | No
 def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     """Execute a raster plan as a force-controlled contact scan in the simulated cell."""
     from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration
-    from sim.cell import Faults, build_cell
+    from sim.cell import build_cell
+    from sim.faults import Faults
     from sim.scene import load_scene
 
     ctx.report(0.01, stage="loading", message=params.scene)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, Field
 
-from .capture_io import save_capture_files
+from .capture_io import CAPTURE_MEDIA_TYPES, save_capture_files
 from .context import JobContext
 from .registry import job_kind
 
@@ -48,14 +48,12 @@ def sim_capture(ctx: JobContext, params: SimCaptureParams) -> dict[str, Any]:
     ctx.report(0.8, stage="storing")
     with tempfile.TemporaryDirectory() as tmp:
         write_capture(capture, Path(tmp))
-        files = {n: (Path(tmp) / n).read_bytes() for n in ("rgb.png", "depth.png", "camera.json")}
+        files = {n: (Path(tmp) / n).read_bytes() for n in CAPTURE_MEDIA_TYPES}
     with ctx.session_factory() as session:
         row = save_capture_files(
             session,
             ctx.store,
-            rgb_png=files["rgb.png"],
-            depth_png=files["depth.png"],
-            camera_json=files["camera.json"],
+            files,
             source="simulator",
             part_id=params.part_id,
             session_id=params.session_id,

@@ -10,12 +10,13 @@ exactly one claimer wins each attempt.
 from __future__ import annotations
 
 import logging
-from datetime import UTC, datetime, timedelta
+from datetime import timedelta
 from typing import Any, NamedTuple
 
 import sqlalchemy as sa
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.core.clock import as_utc, utcnow
 from backend.db.models import Job, JobState
 from backend.db.session import session_scope
 
@@ -34,17 +35,6 @@ class Claim(NamedTuple):
     attempt: int
     timeout_s: float | None
     worker_id: str
-
-
-def utcnow() -> datetime:
-    return datetime.now(UTC)
-
-
-def as_utc(value: datetime | None) -> datetime | None:
-    """SQLite hands back naive datetimes; every stored time is UTC."""
-    if value is None or value.tzinfo is not None:
-        return value
-    return value.replace(tzinfo=UTC)
 
 
 def _fence(job_id: str, attempt: int) -> sa.ColumnElement[bool]:

@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
 from backend.db.models import Job, JobState
+from backend.storage import ArtifactStore
 
 from . import lifecycle
 from .context import JobContext
@@ -87,7 +88,7 @@ def run_claimed(
     *,
     settings: Settings,
     session_factory: sessionmaker[Session],
-    store: Any,
+    store: ArtifactStore,
     events: EventPublisher,
     use_alarm: bool = False,
     timeout_exceptions: tuple[type[BaseException], ...] = (),
@@ -149,7 +150,7 @@ def run_claimed(
             }
     finally:
         beat.stop()
-    state = outcome.pop("state")
+    state: JobState | None = outcome.pop("state")
     if state is None:
         log.warning(
             "job %s attempt %d was taken over; dropping its outcome", claim.job_id, claim.attempt

@@ -9,12 +9,12 @@ import sqlalchemy as sa
 from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
+from backend.core.clock import utcnow
 from backend.core.errors import InvalidInputError
 from backend.core.settings import Settings, get_settings
 from backend.db.models import Job, JobState, Part
 
 from .errors import InvalidJobParamsError, JobNotFoundError, JobStateConflictError
-from .lifecycle import utcnow
 from .registry import get_kind
 
 MAX_LIST_LIMIT = 1000

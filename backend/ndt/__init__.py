@@ -1,5 +1,11 @@
-"""NDT data stage: UT gates and C-scans, tap-test force/sound fusion (pure numpy)."""
+"""NDT data stage: UT gates and C-scans, tap-test force/sound fusion (pure numpy).
 
+Also the one colour map every view of an NDT layer uses (:func:`colormap`).
+"""
+
+from .colormap import NAN_RGB as NAN_RGB
+from .colormap import colormap as colormap
+from .colormap import viridis_table as viridis_table
 from .cscan import CScanGrid as CScanGrid
 from .cscan import cscan_grid as cscan_grid
 from .errors import NdtError as NdtError

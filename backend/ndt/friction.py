@@ -9,11 +9,11 @@ divides each value by its line's median.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from backend.core.arrays import F64
 
 from .errors import NdtError
-
-F64 = NDArray[np.float64]
 
 
 def friction_coefficient(wrench_tcp: ArrayLike, *, min_force_n: float = 5.0) -> F64:

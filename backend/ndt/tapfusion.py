@@ -144,7 +144,7 @@ def frequency_kernel(
     """
     s = np.asarray(sound_spectrum, dtype=np.complex128).reshape(-1)
     f = np.asarray(force_spectrum, dtype=np.complex128).reshape(-1)
-    return np.outer(s, np.conj(f)) / np.sum(np.abs(f) ** 2)
+    return np.asarray(np.outer(s, np.conj(f)) / np.sum(np.abs(f) ** 2), dtype=np.complex128)
 
 
 def kernel_split(H: ArrayLike, force_spectrum: ArrayLike) -> tuple[float, float]:

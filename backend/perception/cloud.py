@@ -18,11 +18,10 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from backend.core.arrays import F64, I32
+
 from .capture import Capture
 from .errors import PerceptionError
-
-F64 = NDArray[np.float64]
-I32 = NDArray[np.int32]
 
 MIN_DEPTH_M = 0.3
 """D415 minimum range [m] (SPEC §4): anything closer is not trusted."""

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F32, Bool
+
 RING_PX = 6
 MIN_RING_VALID = 0.5
 COLOUR_ABS = 8.0
@@ -48,9 +50,6 @@ NOISY_SIGMA_PX = 5.0
 NOISY_SIGMA_M = 0.015
 NOISY_ABOVE_M = 0.0015
 NOISE_WINDOW_PX = 15
-
-F32 = NDArray[np.float32]
-Bool = NDArray[np.bool_]
 
 
 def smooth_depth(depth_m: F32) -> F32:

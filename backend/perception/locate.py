@@ -20,10 +20,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
+
 from .cloud import PixelCloud
 from .errors import LocateError
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -307,7 +307,7 @@ def ssim_change_mask(
         )
     g0 = cv2.cvtColor(np.ascontiguousarray(rgb_empty), cv2.COLOR_RGB2GRAY)
     g1 = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
-    _, smap = structural_similarity(g0, g1, full=True, data_range=255)
+    _, smap = structural_similarity(g0, g1, full=True, data_range=255)  # type: ignore[no-untyped-call]
     binary = (smap < threshold).astype(np.uint8)
     binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

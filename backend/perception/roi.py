@@ -15,37 +15,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import ValidationError
+
+from backend.core.arrays import F64
+from backend.formats import RoiDocument, first_error
 
 from .errors import RoiError
-
-F64 = NDArray[np.float64]
-
-
-class _RoiFile(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    polygons: list[list[list[float]]] = Field(min_length=1)
-
-    @field_validator("polygons")
-    @classmethod
-    def _check(cls, polys: list[list[list[float]]]) -> list[list[list[float]]]:
-        for i, poly in enumerate(polys):
-            if len(poly) < 3:
-                raise ValueError(f"polygon {i} has {len(poly)} vertices; at least 3 are needed")
-            for j, vertex in enumerate(poly):
-                if len(vertex) != 2:
-                    raise ValueError(
-                        f"polygon {i} vertex {j} must be [u, v], got {len(vertex)} numbers"
-                    )
-                if not all(np.isfinite(vertex)):
-                    raise ValueError(f"polygon {i} vertex {j} is not finite")
-            a = np.asarray(poly, dtype=float)
-            x, y = a[:, 0], a[:, 1]
-            area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-            if area < 1.0:
-                raise ValueError(f"polygon {i} encloses {area:.2f} px²; it must cover >= 1 px²")
-        return polys
 
 
 @dataclass(frozen=True)
@@ -59,8 +34,8 @@ class Roi:
     polygons: tuple[F64, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """The ``roi.json`` document."""
-        return {"polygons": [p.tolist() for p in self.polygons]}
+        """The ``roi.json`` document (validated by :class:`backend.formats.RoiDocument`)."""
+        return RoiDocument(polygons=[p.tolist() for p in self.polygons]).model_dump()
 
     def mask(self, width: int, height: int) -> NDArray[np.bool_]:
         """(H, W) selected pixels by the even-odd rule; see :func:`roi_mask`."""
@@ -83,11 +58,9 @@ def parse_roi(data: bytes | str | dict[str, Any]) -> Roi:
     except json.JSONDecodeError as exc:
         raise RoiError(f"roi.json is not valid JSON: {exc}", field="roi") from exc
     try:
-        f = _RoiFile.model_validate(obj)
+        f = RoiDocument.model_validate(obj)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"])
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        loc, msg = first_error(exc)
         raise RoiError(f"roi.{loc}: {msg}" if loc else f"roi: {msg}", field=f"roi.{loc}") from exc
     return Roi(tuple(np.asarray(p, dtype=np.float64) for p in f.polygons))
 

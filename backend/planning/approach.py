@@ -12,10 +12,12 @@ joint limits.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from backend.core.arrays import F64
 from backend.robot import UR10E, RobotDescription
 
 from .collision import CollisionChecker
@@ -23,24 +25,23 @@ from .errors import NoPlanError
 from .motion import (
     SPEED_SCALE,
     connect,
-    interpolate,
-    path_free,
-    sample_trajectory,
     time_parameterize,
 )
 from .transfers import check_lift, standoff_states
 
-F64 = NDArray[np.float64]
+RESOLUTION_RAD = 0.005
+"""Default largest joint step between checked states of an approach [rad]."""
 
-__all__ = [
-    "Approach",
-    "interpolate",
-    "path_free",
-    "plan_approach",
-    "plan_start_approach",
-    "sample_trajectory",
-    "time_parameterize",
-]
+
+class ApproachOptions(TypedDict, total=False):
+    """Keyword options of :func:`plan_approach` (see there), passed on by
+    :func:`plan_start_approach`."""
+
+    resolution_rad: float
+    rrt_time_s: float
+    seed: int
+    robot: RobotDescription
+    speed_scale: float
 
 
 @dataclass(frozen=True)
@@ -64,10 +65,12 @@ class Approach:
 
     @property
     def duration_s(self) -> float:
+        """Time of the move [s] (arrival at the last vertex)."""
         return float(self.times[-1])
 
     @property
     def length_rad(self) -> float:
+        """Summed joint-space length of the path [rad]."""
         return float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
 
 
@@ -76,7 +79,7 @@ def plan_approach(
     q_from: ArrayLike,
     q_to: ArrayLike,
     *,
-    resolution_rad: float = 0.005,
+    resolution_rad: float = RESOLUTION_RAD,
     rrt_time_s: float = 2.0,
     seed: int = 0,
     robot: RobotDescription = UR10E,
@@ -119,11 +122,7 @@ def plan_start_approach(
     q_start: F64,
     *,
     standoff_m: float,
-    resolution_rad: float = 0.005,
-    rrt_time_s: float = 2.0,
-    seed: int = 0,
-    robot: RobotDescription = UR10E,
-    speed_scale: float = SPEED_SCALE,
+    **options: Unpack[ApproachOptions],
 ) -> Approach:
     """Approach to the standoff configuration above the first waypoint.
 
@@ -134,11 +133,14 @@ def plan_start_approach(
         q_start: (6,) its configuration [rad].
         standoff_m: Standoff back along the tool axis [m]; the descent from there onto
             the waypoint is checked with the contact patch.
+        **options: Those of :func:`plan_approach`, with its defaults.
 
     Raises:
         NoPlanError: when the standoff pose has no IK on the start's branch, the descent
             collides, or no path to the standoff configuration is found.
     """
+    robot = options.get("robot", UR10E)
+    resolution_rad = options.get("resolution_rad", RESOLUTION_RAD)
     up = standoff_states(checker, T_base_tcp, np.asarray(q_start, float), standoff_m, robot=robot)
     if up is None:
         raise NoPlanError(
@@ -147,14 +149,5 @@ def plan_start_approach(
         )
     if not check_lift(checker, up, T_base_tcp[:3, 3], resolution_rad):
         raise NoPlanError("the descent onto the first waypoint collides")
-    ap = plan_approach(
-        checker,
-        q_from,
-        up[-1],
-        resolution_rad=resolution_rad,
-        rrt_time_s=rrt_time_s,
-        seed=seed,
-        robot=robot,
-        speed_scale=speed_scale,
-    )
+    ap = plan_approach(checker, q_from, up[-1], **options)
     return Approach(ap.path, ap.times, ap.used_rrt, resolution_rad, float(standoff_m))

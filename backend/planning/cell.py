@@ -36,16 +36,15 @@ from typing import Annotated, Literal
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from backend.core.arrays import F64
 from backend.core.transforms import rpy_to_matrix
 
 from .errors import PlanInputError
 
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
-F64 = NDArray[np.float64]
 
 
 class _Model(BaseModel):

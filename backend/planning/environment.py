@@ -27,8 +27,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from backend.core.arrays import F64, Bool
 from backend.perception.cloud import PixelCloud
 from backend.robot import UR10E, RobotDescription, ToolCalibration
 
@@ -36,9 +37,6 @@ from .cell import CellDescription
 from .collision import CollisionChecker
 from .freespace import FreeSpace
 from .knownfree import KnownFree, inverse_poses
-
-F64 = NDArray[np.float64]
-Bool = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
+from backend.core.arrays import F32, F64, Bool
 from backend.perception.cloud import MIN_DEPTH_M, PixelCloud
 
 from .errors import PlanInputError
@@ -42,9 +43,6 @@ EDGE_PX = 4
 """Width of the strips whose mean inverse depth sets the continuation [px]."""
 ALONG_PX = 31
 """Pixels along the edge averaged into each border pixel's continuation."""
-F64 = NDArray[np.float64]
-F32 = NDArray[np.float32]
-Bool = NDArray[np.bool_]
 
 
 def block_minima(D: F32, levels: int) -> F32:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64, I64
 from backend.robot import (
     UR10E,
     RobotDescription,
@@ -22,8 +23,6 @@ from backend.robot import (
     tool_boxes,
 )
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 FLANGE = 7
 """Frame index of the flange (tool bodies)."""
 

@@ -27,12 +27,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 
+from backend.core.arrays import F64, Bool
 from backend.robot import UR10E, RobotDescription, ToolCalibration
 
 from .geometry import build_sphere_model, frames_fast, primitives
 
-F64 = NDArray[np.float64]
-Bool = NDArray[np.bool_]
 CANDIDATES = 1_500_000
 """Most candidate voxels tested at once while rasterising (bounds the memory)."""
 

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from backend.core.arrays import F64
 from backend.robot import UR10E, RobotDescription
 
 from .collision import CollisionChecker
 
-F64 = NDArray[np.float64]
 SPEED_SCALE = 0.5
 """Fraction of the joint speed and acceleration limits planned motions use."""
 
@@ -147,7 +147,7 @@ def rrt_connect(
     def valid(state: object) -> bool:
         return bool(is_free(as_array(state)[None])[0])
 
-    class BatchedMotion(ob.MotionValidator):
+    class BatchedMotion(ob.MotionValidator):  # type: ignore[misc]  # OMPL has no stubs
         """A tree edge is valid when every state on it at the resolution is free."""
 
         def checkMotion(self, s1: object, s2: object, *args: object) -> bool:
@@ -291,7 +291,7 @@ def time_parameterize(
         while _fraction(dq, D, v, a) is None:
             D *= 1.001
         dts.append(D)
-    return np.r_[0.0, np.cumsum(dts)]
+    return np.asarray(np.r_[0.0, np.cumsum(dts)])
 
 
 def sample_trajectory(

@@ -10,17 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
+from backend.core.arrays import F64
 from backend.perception.capture import Capture
 from backend.perception.cloud import PixelCloud, cloud_from_capture
 from backend.perception.depth_filter import fill_surface_gaps, smooth_depth
@@ -31,167 +27,23 @@ from backend.robot import UR10E, RobotDescription, ToolCalibration, load_tool_ca
 from .approach import Approach, plan_start_approach
 from .cell import CellDescription
 from .collision import CollisionChecker
-from .cspace import CSpacePlan, Rejection, preplan
+from .cspace import preplan
 from .environment import environment_checker
 from .errors import NoPlanError, PlanInputError
+from .estimates import (
+    ExecutionModel,
+    contact_path_breaks,
+    estimate_duration,
+    plan_segments,
+    region_coverage,
+)
 from .motion import SPEED_SCALE
-from .raster import Direction, RasterPath, raster_path
-from .transfers import Transfer
+from .plan_result import Plan
+from .raster import raster_path
+from .raster_lines import Direction
 
-F64 = NDArray[np.float64]
-PLAN_FORMAT_VERSION = 2
 Progress = Callable[[float, str], None]
-
-
-@dataclass(frozen=True)
-class ExecutionModel:
-    """What the duration estimate assumes of the executor (``backend.control.ScanConfig``'s
-    defaults), SI.
-
-    Attributes:
-        speed_m_s: Tcp speed along the sweeps [m/s].
-        couple_speed_m_s: Force-guarded descent speed [m/s].
-        lift_speed_m_s: Mean speed of a lift along the tool axis [m/s].
-        settle_s: Force settling after each coupling [s].
-    """
-
-    speed_m_s: float = 0.03
-    couple_speed_m_s: float = 0.01
-    lift_speed_m_s: float = 0.02
-    settle_s: float = 0.3
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A collision-checked scan plan.
-
-    Attributes:
-        raster: Every raster waypoint (before rejection), in snake order.
-        cspace: Alg. 3 result (kept waypoints, their configurations, chains, transfers).
-        approach: Path from the capture configuration to the standoff above the first
-            waypoint (None when none was found; ``meta["approach_error"]`` says why).
-        segment: (K,) segment id of each kept waypoint (a rejected waypoint splits).
-        options: The options the plan was made with.
-        timings_ms: Wall time per stage [ms].
-        meta: Capture metadata (scene, station), counts, coverage, duration estimate.
-    """
-
-    raster: RasterPath
-    cspace: CSpacePlan
-    approach: Approach | None
-    segment: NDArray[np.int64]
-    options: dict[str, Any]
-    timings_ms: dict[str, float]
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def waypoint_index(self) -> NDArray[np.int64]:
-        return self.cspace.waypoint_index
-
-    @property
-    def tool_poses(self) -> F64:
-        """(K, 4, 4) T_base_tcp of the kept waypoints."""
-        return self.cspace.tool_poses
-
-    @property
-    def joint_path(self) -> F64:
-        return self.cspace.joint_path
-
-    @property
-    def transfers(self) -> tuple[Transfer, ...]:
-        return self.cspace.transfers
-
-    def to_dict(self) -> dict[str, Any]:
-        """The ``plan.json`` document (see docs/plan-format.md)."""
-        r, c = self.raster, self.cspace
-        idx = c.waypoint_index
-        chain_of = np.zeros(idx.size, dtype=np.int64)
-        for k, ch in enumerate(c.chains):
-            chain_of[ch.first : ch.first + ch.count] = k
-        wps = [
-            {
-                "index": int(i),
-                "p": r.points[i].tolist(),
-                "n": r.normals[i].tolist(),
-                "segment": int(s),
-                "line": int(r.line[i]),
-                "interpolated": bool(r.interpolated[i]),
-                "pixel": r.pixels[i].tolist(),
-                "chain": int(ch),
-            }
-            for i, s, ch in zip(idx, self.segment, chain_of, strict=True)
-        ]
-        ap = None
-        if self.approach is not None:
-            ap = {
-                "path": self.approach.path.tolist(),
-                "times": self.approach.times.tolist(),
-                "used_rrt": self.approach.used_rrt,
-                "duration_s": self.approach.duration_s,
-                "length_rad": self.approach.length_rad,
-                "checked_resolution_rad": self.approach.checked_resolution_rad,
-                "standoff_m": self.approach.standoff_m,
-            }
-        return {
-            "format": "hullscan.plan",
-            "version": PLAN_FORMAT_VERSION,
-            "frame": "base",
-            "units": {"length": "m", "angle": "rad", "time": "s"},
-            "options": self.options,
-            "meta": self.meta,
-            "waypoints": wps,
-            "tool_poses": self.tool_poses.tolist(),
-            "joint_path": c.joint_path.tolist(),
-            "approach": ap,
-            "chains": [
-                {
-                    "first": ch.first,
-                    "count": ch.count,
-                    "branch": ch.branch,
-                    "gen_count": ch.gen_count,
-                    "cost": ch.cost,
-                }
-                for ch in c.chains
-            ],
-            "transfers": [_transfer(t) for t in c.transfers],
-            "strategy": c.strategy,
-            "chosen_candidate": c.chosen,
-            "candidates": [
-                {"q": k.q.tolist(), "branch": k.branch, "gen_count": k.gen_count, "cost": k.cost}
-                for k in c.candidates
-            ],
-            "rejected": [_rejection(r, rej) for rej in c.rejected],
-            "timings_ms": self.timings_ms,
-        }
-
-    def write(self, path: str | Path) -> Path:
-        """Write ``plan.json``; returns the path."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(self.to_dict(), indent=1))
-        return p
-
-
-def _transfer(t: Transfer) -> dict[str, Any]:
-    return {
-        "before": t.before,
-        "kind": t.kind,
-        "standoff_m": t.standoff_m,
-        "path": t.path.tolist(),
-        "times": t.times.tolist(),
-        "used_rrt": t.used_rrt,
-        "duration_s": t.duration_s,
-    }
-
-
-def _rejection(r: RasterPath, rej: Rejection) -> dict[str, Any]:
-    return {
-        "index": rej.index,
-        "p": r.points[rej.index].tolist(),
-        "segment": int(r.segment[rej.index]),
-        "reason": rej.reason,
-        "detail": rej.detail,
-    }
+"""Called with (fraction done, stage name)."""
 
 
 @functools.lru_cache(maxsize=8)
@@ -200,98 +52,7 @@ def _tool(name: str) -> ToolCalibration:
     return load_tool_calibration(name)
 
 
-def _segments(
-    raster_segment: NDArray[np.int64], idx: NDArray[np.int64], transfers: tuple[Transfer, ...]
-) -> NDArray[np.int64]:
-    """Renumber segments of kept waypoints; a gap left by a rejected waypoint and a
-    transfer split one."""
-    if idx.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    new = np.r_[True, (np.diff(idx) != 1) | (np.diff(raster_segment[idx]) != 0)]
-    for t in transfers:
-        new[t.before] = True
-    return np.cumsum(new).astype(np.int64) - 1
-
-
-def contact_path_breaks(n: int, transfers: tuple[Transfer, ...]) -> NDArray[np.bool_]:
-    """(n,) True where the step into kept waypoint k is not made in contact (k = 0 and
-    every transfer's ``before``)."""
-    brk = np.zeros(n, dtype=bool)
-    if n:
-        brk[0] = True
-    for t in transfers:
-        brk[t.before] = True
-    return brk
-
-
-def region_coverage(
-    cloud: PixelCloud,
-    region: NDArray[np.bool_],
-    points: F64,
-    breaks: NDArray[np.bool_],
-    radius_m: float,
-    *,
-    stride_px: int = 4,
-) -> float:
-    """Share of the region's captured surface within ``radius_m`` of the contact path.
-
-    Args:
-        cloud: The capture's cloud.
-        region: (H, W) selected pixels.
-        points: (K, 3) kept waypoints in order.
-        breaks: (K,) True where the path is not continued in contact into waypoint k.
-        radius_m: Half the probe aperture [m].
-        stride_px: Pixel subsampling of the region.
-    """
-    sub = np.zeros_like(region)
-    sub[::stride_px, ::stride_px] = region[::stride_px, ::stride_px]
-    pts = cloud.points[cloud.in_mask(sub)]
-    if pts.shape[0] == 0:
-        return 0.0
-    if points.shape[0] == 0:
-        return 0.0
-    # the polyline sampled at ≤ 2 mm: the distance to it is exact to 1 mm
-    samples = [points[:1]]
-    for k in range(1, points.shape[0]):
-        if breaks[k]:
-            samples.append(points[k : k + 1])
-            continue
-        d = float(np.linalg.norm(points[k] - points[k - 1]))
-        m = max(int(np.ceil(d / 0.002)), 1)
-        t = np.linspace(0.0, 1.0, m + 1)[1:, None]
-        samples.append(points[k - 1] + t * (points[k] - points[k - 1]))
-    S = np.concatenate(samples)
-    d, _ = cKDTree(S).query(pts, k=1, distance_upper_bound=radius_m + 0.002)
-    return float(np.mean(d <= radius_m + 0.001))
-
-
-def estimate_duration(
-    approach: Approach | None,
-    points: F64,
-    breaks: NDArray[np.bool_],
-    transfers: tuple[Transfer, ...],
-    model: ExecutionModel,
-) -> dict[str, float]:
-    """The scan's estimated duration [s] by part: approach, sweeps, transfers (lift,
-    joint move, descent and settling), total."""
-    step = np.r_[0.0, np.linalg.norm(np.diff(points, axis=0), axis=1)]
-    sweep = float(step[~breaks].sum()) / model.speed_m_s
-    first_standoff = approach.standoff_m if approach is not None else 0.0
-    couple0 = first_standoff / model.couple_speed_m_s + model.settle_s
-    moves = sum(t.duration_s for t in transfers)
-    ups = sum(t.standoff_m / model.lift_speed_m_s for t in transfers)
-    downs = sum(t.standoff_m / model.couple_speed_m_s + model.settle_s for t in transfers)
-    ap = approach.duration_s if approach is not None else 0.0
-    out = {
-        "approach_s": ap + couple0,
-        "sweeps_s": sweep,
-        "transfers_s": moves + ups + downs,
-    }
-    out["total_s"] = sum(out.values())
-    return {k: round(v, 3) for k, v in out.items()}
-
-
-def _checker(
+def plan_checker(
     cloud: PixelCloud,
     capture: Capture,
     *,
@@ -417,7 +178,7 @@ def make_plan(
     raster = raster_path(cloud, region, direction=direction, spacing_m=spacing_m, step_m=step_m)
     t = lap("raster", t)
     say(0.35, "collision model")
-    checker = _checker(
+    checker = plan_checker(
         cloud, capture, tool=cal, robot=robot, margin_m=margin_m, carve=carve, cell=cell
     )
     t = lap("collision_model", t)
@@ -525,7 +286,7 @@ def make_plan(
         raster,
         cs,
         approach,
-        _segments(raster.segment, cs.waypoint_index, cs.transfers),
+        plan_segments(raster.segment, cs.waypoint_index, cs.transfers),
         options,
         timings,
         meta,

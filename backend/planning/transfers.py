@@ -22,15 +22,14 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import invert_T
 from backend.robot import UR10E, RobotDescription, ik_flange, nearest_solution
 
 from .collision import CollisionChecker
 from .motion import SPEED_SCALE, connect, densify, time_parameterize
 
-F64 = NDArray[np.float64]
 TransferKind = Literal["line", "reconfiguration"]
 STANDOFF_FACTORS: tuple[float, ...] = (1.0, 2.0, 3.0)
 """Multiples of the standoff tried when the lift or descent is blocked."""

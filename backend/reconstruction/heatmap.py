@@ -6,7 +6,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-F64 = NDArray[np.float64]
+from backend.ndt import colormap
+
+NO_DATA_RGB = (90, 90, 90)
+"""Cells and vertices without data: a darker grey than the page's, to stand out on white."""
 _MARGIN_L, _MARGIN_B, _MARGIN_T, _BAR_W = 70, 50, 34, 90
 
 
@@ -20,13 +23,9 @@ def _nice_step(span: float, n: int = 6) -> float:
 
 
 def colorize(image: ArrayLike, vmin: float, vmax: float) -> NDArray[np.uint8]:
-    """Viridis BGR image (H, W, 3) of values; NaN cells are grey."""
-    v = np.asarray(image, dtype=np.float64)
-    span = vmax - vmin if vmax > vmin else 1.0
-    u8 = (np.clip((np.nan_to_num(v, nan=vmin) - vmin) / span, 0.0, 1.0) * 255).astype(np.uint8)
-    bgr = cv2.applyColorMap(u8, cv2.COLORMAP_VIRIDIS)
-    bgr[~np.isfinite(v)] = (90, 90, 90)
-    return np.asarray(bgr, dtype=np.uint8)
+    """BGR image (H, W, 3) of values in the shared viridis map; NaN cells are grey."""
+    rgb = colormap(image, vmin, vmax, nan_rgb=NO_DATA_RGB)
+    return np.ascontiguousarray(rgb[..., ::-1])
 
 
 def render_heatmap(

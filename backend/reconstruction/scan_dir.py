@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from backend.control.recorder import STAGES
 from backend.control.scanner import ScanResult
 from backend.control.summary import scan_summary
+from backend.core.arrays import F64
 from backend.ndt import CScanGrid, cscan_grid
 from backend.ndt.friction import friction_coefficient, line_statistics, relative_to_line
 
@@ -34,7 +35,6 @@ from .surface_map import SurfaceFrame, fit_surface_frame
 from .twin import Twin, build_twin, surface_points
 from .ut_maps import CScanLayer, UtGateConfig, UtValues, grid_geometry, ut_cscans, ut_values
 
-F64 = NDArray[np.float64]
 SCAN = STAGES.index("scan")
 _DISPLAY = {
     "amplitude": (1.0, "a.u.", "UT amplitude (defect gate)"),

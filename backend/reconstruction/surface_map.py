@@ -11,11 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from backend.core.arrays import F64
 
 from .errors import ReconstructionError
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

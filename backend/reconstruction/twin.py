@@ -16,13 +16,15 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import trimesh
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from .errors import ReconstructionError
-from .heatmap import colorize
+from backend.core.arrays import F64
+from backend.ndt import colormap
 
-F64 = NDArray[np.float64]
+from .errors import ReconstructionError
+from .heatmap import NO_DATA_RGB
+
 UNSCANNED_RGB = (255, 0, 255)
 
 
@@ -50,7 +52,9 @@ class Twin:
         ply = d / f"{stem}.ply"
         ply.write_bytes(bytes(m.export(file_type="ply", include_attributes=True)))  # type: ignore[arg-type]
         glb = d / f"{stem}.glb"
-        glb.write_bytes(trimesh.Scene(self.mesh).export(file_type="glb"))
+        # Scene.export is unannotated: an error under --strict only, hence unused-ignore.
+        scene = trimesh.Scene(self.mesh)
+        glb.write_bytes(scene.export(file_type="glb"))  # type: ignore[no-untyped-call, unused-ignore]
         return ply, glb
 
 
@@ -193,8 +197,7 @@ def colour_twin(mesh: trimesh.Trimesh, layers: dict[str, F64], color_by: str) ->
         lo, hi = (
             (float(np.percentile(fin, 1)), float(np.percentile(fin, 99))) if fin.size else (0, 1)
         )
-        bgr = colorize(v[None, :], lo, hi)[0]
-        rgb = bgr[:, ::-1].astype(np.int64)
+        rgb = colormap(v, lo, hi, nan_rgb=NO_DATA_RGB).astype(np.int64)
         rgb[~scanned] = UNSCANNED_RGB
     rgba = np.concatenate([rgb, np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)
     mesh.visual.vertex_colors = rgba  # type: ignore[union-attr]
@@ -202,5 +205,7 @@ def colour_twin(mesh: trimesh.Trimesh, layers: dict[str, F64], color_by: str) ->
 
 def distance_to_mesh(twin_vertices: ArrayLike, truth: trimesh.Trimesh) -> F64:
     """Unsigned distance (V,) [m] of vertices to a reference mesh (simulation ground truth)."""
-    _, d, _ = trimesh.proximity.closest_point(truth, np.asarray(twin_vertices, dtype=np.float64))
+    _, d, _ = trimesh.proximity.closest_point(  # type: ignore[no-untyped-call, unused-ignore]
+        truth, np.asarray(twin_vertices, dtype=np.float64)
+    )
     return np.asarray(d, dtype=np.float64)

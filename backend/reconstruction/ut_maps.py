@@ -17,13 +17,12 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from backend.core.arrays import F64
 from backend.ndt import CScanGrid, cscan_grid, front_wall, gate, probe_offset_m
 
 from .surface_map import SurfaceFrame
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ analytic IK work on batches of poses.
 """
 
 from .description import JOINT_NAMES as JOINT_NAMES
+from .description import JOINT_RANGES_SOURCE as JOINT_RANGES_SOURCE
 from .description import LINK_NAMES as LINK_NAMES
 from .description import UR10E as UR10E
 from .description import Capsule as Capsule
@@ -16,11 +17,8 @@ from .errors import ToolCalibrationError as ToolCalibrationError
 from .errors import UnknownFrameError as UnknownFrameError
 from .ik import IKResult as IKResult
 from .ik import IKStatus as IKStatus
-from .ik import expand_wraps as expand_wraps
 from .ik import ik_flange as ik_flange
 from .ik import ik_tcp as ik_tcp
-from .ik import nearest_solution as nearest_solution
-from .ik import wrap_to_pi as wrap_to_pi
 from .kinematics import RobotModel as RobotModel
 from .kinematics import fk as fk
 from .kinematics import link_poses as link_poses
@@ -31,3 +29,6 @@ from .tool import load_tool_calibration as load_tool_calibration
 from .tool import tool_boxes as tool_boxes
 from .tool import tool_calibration_path as tool_calibration_path
 from .urdf import urdf_string as urdf_string
+from .wraps import expand_wraps as expand_wraps
+from .wraps import nearest_solution as nearest_solution
+from .wraps import wrap_to_pi as wrap_to_pi

@@ -18,9 +18,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
-F64 = NDArray[np.float64]
+from backend.core.arrays import F64
 
 JOINT_NAMES: tuple[str, ...] = (
     "shoulder_pan_joint",

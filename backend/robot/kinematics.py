@@ -10,13 +10,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from backend.core.arrays import F64
 
 from .description import UR10E, RobotDescription
 from .errors import RobotError, UnknownFrameError
 from .tool import ToolCalibration, load_tool_calibration
-
-F64 = NDArray[np.float64]
 
 
 def _as_batch(q: ArrayLike) -> F64:

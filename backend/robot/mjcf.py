@@ -31,14 +31,13 @@ Model layout (body frames equal the URDF link frames):
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from backend.core.arrays import F64
 from backend.core.transforms import quat_wxyz_from_matrix
 
 from .description import UR10E, RobotDescription, collision_capsules, joint_ranges_comment
 from .tool import ToolCalibration, load_tool_calibration
-
-F64 = NDArray[np.float64]
 
 CONTROL_TIMESTEP = 0.002
 """Simulation timestep [s] matching the 500 Hz UR RTDE control rate."""

@@ -13,14 +13,13 @@ from typing import Annotated, Literal
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from backend.core.arrays import F64
 from backend.core.transforms import make_T, rpy_to_matrix
 
 from .errors import ToolCalibrationError
 
-F64 = NDArray[np.float64]
 TOOLS_DIR = Path(__file__).parent / "tools"
 BUILTIN_TOOLS: tuple[str, ...] = ("cw_probe", "tap_tester")
 

@@ -12,14 +12,12 @@ from __future__ import annotations
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
-from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import matrix_to_rpy
 
 from .description import UR10E, Capsule, RobotDescription, collision_capsules, joint_ranges_comment
 from .tool import ToolBox, ToolCalibration, load_tool_calibration
-
-F64 = NDArray[np.float64]
 
 
 def _f(x: float) -> str:

@@ -18,9 +18,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:  # run as a script: the station planner lives in bench/
+    sys.path.insert(0, str(ROOT))
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -36,13 +41,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration
     from backend.reconstruction import distance_to_mesh, write_scan_dir
-    from sim.cell import (
-        TruthLog,
-        build_cell,
-        plan_station_roi,
-        roi_true_surface,
-        truth_metrics,
-    )
+    from bench.station_plan import plan_station_roi
+    from sim.cell import build_cell
+    from sim.scan_truth import TruthLog, roi_true_surface, truth_metrics
 
     planned = plan_station_roi(args.scene, args.station, (args.size[0], args.size[1]))
     plan = plan_from_dict(planned.plan)

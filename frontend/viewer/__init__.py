@@ -9,4 +9,5 @@
 from ._server import ViewerHandle as ViewerHandle
 from ._server import start_viewer as start_viewer
 from .errors import ApiError as ApiError
+from .errors import RoiEditError as RoiEditError
 from .errors import ViewerError as ViewerError

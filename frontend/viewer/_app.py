@@ -43,6 +43,9 @@ BOARD_DEPTH_M = 0.25
 class OperatorApp:
     """GUI and scene of the operator page.
 
+    The panels it builds see it only through the contexts of :mod:`._context`
+    (:class:`~._context.WorkflowContext`, :class:`~._context.DisplayContext`).
+
     Args:
         server: A started viser server.
         api: Client of the hullscan API.
@@ -59,6 +62,7 @@ class OperatorApp:
         self.roi: RoiEditor | None = None
         self.kinds: set[str] = set()
         self.part_id: str | None = None
+        self.scene_info: dict[str, dict[str, Any]] | None = None
         self.busy = False
 
         server.scene.set_up_direction("+z")
@@ -110,6 +114,24 @@ class OperatorApp:
             lambda _: self._edit_roi(lambda r: r.add_rectangle(0, 0, r.width - 1, r.height - 1))
         )
 
+    # What the panels read (see ._context) ---------------------------------------------
+
+    @property
+    def scene_name(self) -> str:
+        return str(self.scene_dd.value)
+
+    @property
+    def station(self) -> int:
+        return int(self.station_dd.value)
+
+    @property
+    def qr_payload(self) -> str:
+        return str(self.part_qr.value).strip()
+
+    @property
+    def cloud_visible(self) -> bool:
+        return not self.draw_cb.value
+
     def set_status(self, text: str, *, error: bool = False) -> None:
         prefix = "**Error:** " if error else "**Status:** "
         self.status.content = prefix + text
@@ -151,7 +173,8 @@ class OperatorApp:
         self._load_world()
 
     def _update_stations(self) -> None:
-        n = int(self.scene_info.get(self.scene_dd.value, {}).get("stations", 1))
+        info = self.scene_info or {}
+        n = int(info.get(self.scene_dd.value, {}).get("stations", 1))
         opts = tuple(str(i) for i in range(max(n, 1)))
         if tuple(self.station_dd.options) != opts:
             self.station_dd.options = opts
@@ -159,10 +182,10 @@ class OperatorApp:
             self.station_dd.value = opts[0]  # type: ignore[misc]
 
     def _load_world(self) -> None:
-        if not hasattr(self, "scene_info"):
+        if self.scene_info is None:  # not connected yet
             return
         self._update_stations()
-        scene, station = self.scene_dd.value, int(self.station_dd.value)
+        scene, station = self.scene_name, self.station
         self.set_status(f"loading scene {scene}, station {station} …")
         info = show_world(self.server, scene, station)
         self._clear_capture()
@@ -184,11 +207,11 @@ class OperatorApp:
         self.roi_md.content = "No capture yet."
 
     def _capture(self) -> None:
-        scene, station = self.scene_dd.value, int(self.station_dd.value)
+        scene, station = self.scene_name, self.station
         self.set_status(f"capturing at station {station} …")
         self.part_id = self._lookup_part()
         job_id = self.api.simulate_capture(scene=scene, station=station, part_id=self.part_id)
-        outcome = self.api.follow(job_id, self._progress_status("capture"))
+        outcome = self.api.follow(job_id, self.progress_status("capture"))
         if outcome.state != "succeeded" or not outcome.result:
             raise ViewerError(f"capture job {job_id} {outcome.state}: {outcome.error}")
         capture_id = str(outcome.result["capture_id"])
@@ -201,13 +224,15 @@ class OperatorApp:
 
     def _lookup_part(self) -> str | None:
         """The part carrying the QR payload typed in the GUI (None when empty)."""
-        payload = str(self.part_qr.value).strip()
+        payload = self.qr_payload
         if not payload:
             return None
         part = self.api.get_json("/api/v1/parts/by-qr", payload=payload)
         return str(part["id"])
 
-    def _progress_status(self, what: str) -> Callable[[dict[str, Any]], None]:
+    def progress_status(self, what: str) -> Callable[[dict[str, Any]], None]:
+        """An event handler writing ``what``'s progress events to the status line."""
+
         def on_event(ev: dict[str, Any]) -> None:
             if ev.get("type") in ("progress", "state") and ev.get("progress") is not None:
                 stage = ev.get("stage") or ev.get("state") or ""
@@ -238,7 +263,7 @@ class OperatorApp:
         points, colours = geo.display_cloud(
             cap.depth_m, cap.rgb, K, cap.T_base_camera, stride=int(self.stride.value)
         )
-        self.cloud_handle = self.display.show_cloud(points, colours, visible=not self.draw_cb.value)
+        self.display.show_cloud(points, colours, visible=self.cloud_visible)
         self.board_handle = self.server.scene.add_image(
             "/capture/board",
             cap.rgb,
@@ -267,7 +292,7 @@ class OperatorApp:
             return
         self.board_handle.visible = on
         # The board hides the cloud from the capture viewpoint; not drawing it keeps clicks fast.
-        self.cloud_handle.visible = not on
+        self.display.set_cloud_visible(not on)
         if on:
             self._snap_cameras()
             self.set_status("click the region's corners on the image, then **Close polygon**")
@@ -305,7 +330,7 @@ class OperatorApp:
             self.draw_cb.value = False  # type: ignore[misc]
         if self.board is not None:
             self.board_handle.visible = False
-            self.cloud_handle.visible = True
+            self.display.set_cloud_visible(True)
 
     def _on_board_click(self, event: Any) -> None:
         board, roi = self.board, self.roi

@@ -9,7 +9,8 @@ computes with (picking, A-scans, exports) is always the full-resolution data.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -20,7 +21,7 @@ from ._lod import DisplayMesh, decimate_mesh, subsample_cloud
 if TYPE_CHECKING:
     import viser
 
-    from ._app import OperatorApp
+    from ._context import DisplayContext
 
 CLOUD_BUDGET = 100_000
 """Default most cloud points drawn: a 1280 × 720 capture has ~870k. Points are what costs
@@ -39,11 +40,15 @@ CLOUD_POINT_SIZE_M = 0.002
 
 
 class DisplayDetail:
-    """GUI folder *Display* and the drawing of the cloud and the twin within its budgets."""
+    """GUI folder *Display* and the drawing of the cloud and the twin within its budgets.
 
-    def __init__(self, app: OperatorApp) -> None:
-        self.app = app
-        gui = app.server.gui
+    Args:
+        ctx: The page: its server, its worker thread and whether the cloud is shown now.
+    """
+
+    def __init__(self, ctx: DisplayContext) -> None:
+        self.ctx = ctx
+        gui = ctx.server.gui
         with gui.add_folder("Display"):
             self.full_res = gui.add_checkbox(
                 "Full resolution",
@@ -67,15 +72,17 @@ class DisplayDetail:
         self._cloud_text = ""
         self._mesh_text = ""
         self._mesh_cache: tuple[trimesh.Trimesh, int | None, DisplayMesh] | None = None
-        self.on_redraw_twin: Any = None
+        self.on_redraw_twin: Callable[[], None] | None = None
+        """Draws the twin again (set by the page to the Twin panel's redraw)."""
+        self.cloud_handle: viser.PointCloudHandle | None = None
         self.cloud_shown = 0
         self.mesh_shown = 0
-        self._fill = app.server.scene.add_light_ambient(
+        self._fill = ctx.server.scene.add_light_ambient(
             "/fill_light", intensity=FILL_LIGHT_INTENSITY
         )
         self.configure_lighting()
         for control in (self.full_res, self.max_points, self.max_faces):
-            control.on_update(lambda _: app.run_action("display", self.redraw))
+            control.on_update(lambda _: ctx.run_action("display", self.redraw))
         self.lighting.on_update(lambda _: self.configure_lighting())
 
     # Budgets ---------------------------------------------------------------------------
@@ -90,7 +97,7 @@ class DisplayDetail:
 
     def configure_lighting(self) -> None:
         """Cheap lighting (ambient and two lights, no shadows, no image-based light) unless ticked."""
-        scene = self.app.server.scene
+        scene = self.ctx.server.scene
         rich = bool(self.lighting.value)
         self._fill.visible = not rich
         scene.configure_environment_map("warehouse" if rich else None)
@@ -104,7 +111,7 @@ class DisplayDetail:
         """Draw a capture cloud (N, 3) with colours (N, 3) within the point budget."""
         self._cloud = (points, colours)
         keep = subsample_cloud(points, max_points=self.cloud_budget)
-        handle = self.app.server.scene.add_point_cloud(
+        handle = self.ctx.server.scene.add_point_cloud(
             "/capture/cloud",
             np.ascontiguousarray(points[keep]),
             np.ascontiguousarray(colours[keep]),
@@ -112,13 +119,20 @@ class DisplayDetail:
             precision="float32",
             visible=visible,
         )
+        self.cloud_handle = handle
         self.cloud_shown = len(keep)
         self._cloud_text = f"cloud {len(points):,} points, {_showing(len(keep), len(points))}"
         self._update_info()
         return handle
 
+    def set_cloud_visible(self, visible: bool) -> None:
+        """Show or hide the drawn cloud (no-op without one)."""
+        if self.cloud_handle is not None:
+            self.cloud_handle.visible = visible
+
     def clear_cloud(self) -> None:
         self._cloud = None
+        self.cloud_handle = None
         self._cloud_text = ""
         self._update_info()
 
@@ -140,7 +154,7 @@ class DisplayDetail:
         dm = self.display_mesh(mesh)
         shown = trimesh.Trimesh(dm.vertices, dm.faces, process=False)
         shown.visual = trimesh.visual.ColorVisuals(shown, vertex_colors=dm.layer(vertex_colours))
-        handle = self.app.server.scene.add_mesh_trimesh(
+        handle = self.ctx.server.scene.add_mesh_trimesh(
             name, shown, cast_shadow=False, receive_shadow=False
         )
         self.mesh_shown = len(dm.faces)
@@ -157,9 +171,8 @@ class DisplayDetail:
 
     def redraw(self) -> None:
         """Draw the cloud and the twin again after a change of budget."""
-        app = self.app
         if self._cloud is not None:
-            app.cloud_handle = self.show_cloud(*self._cloud, visible=not app.draw_cb.value)
+            self.show_cloud(*self._cloud, visible=self.ctx.cloud_visible)
         if self.on_redraw_twin is not None:
             self.on_redraw_twin()
 

@@ -1,4 +1,4 @@
-"""Pure geometry of the 3D page: the clickable image board, display clouds, colour maps.
+"""Pure geometry of the 3D page: the clickable image board, display clouds, the colour bar.
 
 The RGB image is shown on a *board*: a rectangle on the capture camera's image plane at
 depth ``d`` in front of the optical centre, exactly covering the camera's field of view.
@@ -13,11 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from backend.core.arrays import F32, F64, U8
 from backend.core.transforms import invert_T, quat_wxyz_from_matrix, transform_points
-
-F64 = NDArray[np.float64]
-F32 = NDArray[np.float32]
-U8 = NDArray[np.uint8]
+from backend.ndt import colormap
 
 # viser draws an image in its local xy plane the OpenCV way (x right, y down, seen looking
 # along +z), so the board's axes are the optical camera frame's.
@@ -145,25 +143,11 @@ def display_cloud(
     return cloud.points.astype(np.float32), np.ascontiguousarray(colours)
 
 
-def colormap(values: ArrayLike, vmin: float, vmax: float) -> U8:
-    """Viridis-like colours (N, 3) uint8 of ``values`` on [vmin, vmax]; NaN is grey."""
-    # Five viridis anchors, linearly interpolated: enough for a readable layer, no matplotlib.
-    anchors = np.array(
-        [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float
-    )
-    x = np.asarray(values, dtype=np.float64)
-    span = vmax - vmin if vmax > vmin else 1.0
-    t = np.clip((x - vmin) / span, 0.0, 1.0)
-    t = np.where(np.isfinite(x), t, 0.0) * (len(anchors) - 1)
-    i = np.minimum(np.floor(t).astype(int), len(anchors) - 2)
-    f = (t - i)[..., None]
-    out = anchors[i] * (1 - f) + anchors[i + 1] * f
-    out[~np.isfinite(x)] = (128, 128, 128)
-    return np.round(out).astype(np.uint8)
-
-
 def colorbar_image(width: int = 256, height: int = 24) -> U8:
-    """A horizontal colour-bar image (height, width, 3) of :func:`colormap`, low on the left."""
+    """A horizontal colour-bar image (height, width, 3) of the NDT colour map, low on the left.
+
+    The map is :func:`backend.ndt.colormap`, the one the C-scan PNGs and the twin use.
+    """
     row = colormap(np.linspace(0.0, 1.0, width), 0.0, 1.0)
     return np.ascontiguousarray(np.broadcast_to(row[None], (height, width, 3)))
 

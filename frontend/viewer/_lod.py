@@ -22,10 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ViewerError
+from backend.core.arrays import F64, I64
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from .errors import ViewerError
 
 VOXEL_ITERATIONS = 6
 """Most voxel sizes tried to land the kept count in [``VOXEL_FILL`` · budget, budget]."""

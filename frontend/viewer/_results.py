@@ -11,8 +11,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import trimesh
 from numpy.typing import ArrayLike, NDArray
+from pydantic import ValidationError
 
-from . import _geometry as geo
+from backend.formats import PlanDocument, first_error
+from backend.ndt import colormap
+
 from .errors import ViewerError
 
 if TYPE_CHECKING:
@@ -20,8 +23,7 @@ if TYPE_CHECKING:
 
     from ._client import ApiClient
 
-F64 = NDArray[np.float64]
-U8 = NDArray[np.uint8]
+from backend.core.arrays import F64, U8
 
 UNSCANNED_RGB = (255, 0, 255)
 """Un-scanned twin areas are magenta: a colour no NDT layer uses."""
@@ -64,28 +66,30 @@ class PlanView:
 
 
 def plan_from_document(plan_id: str, doc: dict[str, Any]) -> PlanView:
-    """A :class:`PlanView` from a ``plan.json`` document (docs/plan-format.md).
+    """A :class:`PlanView` from a ``plan.json`` document (docs/plan-format.md), validated
+    by its document model.
 
     ``waypoints`` are the kept waypoints (``p``, ``n`` in the base frame), ``rejected`` the
     waypoints no collision-free configuration reaches, ``joint_path[0]`` the start.
+
+    Raises:
+        ViewerError: The document is not a valid version-2 plan (names the first key).
     """
-    wps = doc.get("waypoints") or []
-    points = np.asarray([w["p"] for w in wps], dtype=np.float64).reshape(-1, 3)
-    normals = np.asarray([w["n"] for w in wps], dtype=np.float64).reshape(-1, 3)
-    rejected = np.asarray([r["p"] for r in doc.get("rejected") or []], dtype=np.float64).reshape(
-        -1, 3
-    )
-    joint_path = doc.get("joint_path") or []
-    q_start = np.asarray(joint_path[0], dtype=np.float64).reshape(6) if joint_path else None
-    parts = []
-    if doc.get("strategy"):
-        parts.append(f"Start: {doc['strategy']}.")
-    ap = doc.get("approach")
-    meta = doc.get("meta") or {}
-    if ap:
+    try:
+        plan = PlanDocument.model_validate(doc)
+    except ValidationError as exc:
+        where, msg = first_error(exc)
+        raise ViewerError(f"the plan is not a valid plan.json: {where or 'plan'}: {msg}") from None
+    points = np.asarray([w.p for w in plan.waypoints], dtype=np.float64).reshape(-1, 3)
+    normals = np.asarray([w.n for w in plan.waypoints], dtype=np.float64).reshape(-1, 3)
+    rejected = np.asarray([r.p for r in plan.rejected], dtype=np.float64).reshape(-1, 3)
+    q_start = np.asarray(plan.joint_path[0], dtype=np.float64).reshape(6)
+    parts = [f"Start: {plan.strategy}."]
+    meta = plan.meta
+    if plan.approach is not None:
         parts.append(
-            f"Approach {ap.get('duration_s', 0):.1f} s"
-            + (" (RRT-Connect)." if ap.get("used_rrt") else " (joint line).")
+            f"Approach {plan.approach.duration_s:.1f} s"
+            + (" (RRT-Connect)." if plan.approach.used_rrt else " (joint line).")
         )
     elif meta.get("approach_error"):
         parts.append(f"No approach ({meta['approach_error']}): the scan will refuse this plan.")
@@ -137,6 +141,9 @@ class TwinView:
     units: dict[str, str] = field(default_factory=dict)
     scanned: NDArray[np.bool_] | None = None
     ascans: tuple[F64, F64, F64] | None = None
+    _picking: tuple[trimesh.Trimesh, Any] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @property
     def layers(self) -> tuple[str, ...]:
@@ -160,7 +167,7 @@ class TwinView:
                 if finite.size
                 else (0.0, 1.0)
             )
-            out = geo.colormap(v, lo, hi)
+            out = colormap(v, lo, hi)
         if show_unscanned and self.scanned is not None:
             out[~self.scanned] = UNSCANNED_RGB
         return out, (lo, hi)
@@ -170,21 +177,48 @@ class TwinView:
         m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=colours)
         return m
 
+    def _raycaster(self) -> Any:
+        """The Open3D ``RaycastingScene`` of :attr:`mesh` (built once per mesh object)."""
+        cached = self._picking
+        if cached is not None and cached[0] is self.mesh:
+            return cached[1]
+        import open3d as o3d
+
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(self.mesh.vertices, dtype=np.float32)),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(self.mesh.faces, dtype=np.uint32)),
+        )
+        self._picking = (self.mesh, scene)
+        return scene
+
+    def _first_hit(self, origin: F64, direction: F64) -> tuple[F64, int] | None:
+        """First mesh hit ``(point (3,), triangle index)`` of a ray (base frame), or None."""
+        import open3d as o3d
+
+        ray = np.concatenate([origin, direction]).astype(np.float32)[None]
+        hit = self._raycaster().cast_rays(o3d.core.Tensor.from_numpy(ray))
+        t = float(hit["t_hit"].numpy()[0])
+        if not np.isfinite(t):
+            return None
+        return origin + t * direction, int(hit["primitive_ids"].numpy()[0])
+
     def prepare_picking(self) -> None:
         """Build the ray-casting structure now (a 200k-triangle twin: ~0.3 s), not on the
         operator's first click."""
-        c = self.mesh.centroid
-        self.mesh.ray.intersects_first(c[None] + [0.0, 0.0, 1e3], np.array([[0.0, 0.0, -1.0]]))
+        c = np.asarray(self.mesh.centroid, dtype=np.float64)
+        self._first_hit(c + np.array([0.0, 0.0, 1e3]), np.array([0.0, 0.0, -1.0]))
 
     def pick(self, origin: F64, direction: F64) -> PickInfo | None:
         """Values at the first mesh hit of a ray (base frame), or None for a miss."""
-        locs, _, tri = self.mesh.ray.intersects_location(
-            origin[None], direction[None], multiple_hits=False
+        hit = self._first_hit(
+            np.asarray(origin, dtype=np.float64).reshape(3),
+            np.asarray(direction, dtype=np.float64).reshape(3),
         )
-        if len(locs) == 0:
+        if hit is None:
             return None
-        p = locs[0]
-        face = self.mesh.faces[tri[0]]
+        p, tri = hit
+        face = self.mesh.faces[tri]
         vi = int(face[np.argmin(np.linalg.norm(self.mesh.vertices[face] - p, axis=1))])
         lines = [f"**Point** ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, vertex {vi}"]
         for name, v in self.values.items():

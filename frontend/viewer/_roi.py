@@ -12,12 +12,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.perception.errors import RoiError
 from backend.perception.roi import Roi, parse_roi, rectangle
 
 from .errors import RoiEditError
-
-F64 = NDArray[np.float64]
 
 
 @dataclass

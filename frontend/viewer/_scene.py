@@ -17,8 +17,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from backend.core.transforms import quat_wxyz_from_matrix, transform_points
 
-F64 = NDArray[np.float64]
-
 HOME_Q = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
 """A neutral UR10e configuration [rad] shown before any capture or scan."""
 

@@ -10,6 +10,7 @@ job record is gone opens without A-scans.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -19,8 +20,8 @@ from ._results import TwinView, fetch_twin, twin_from_ply
 from .errors import ApiError, ViewerError
 
 if TYPE_CHECKING:
-    from ._app import OperatorApp
     from ._client import ApiClient
+    from ._context import TwinHistoryContext
 
 NONE = "(none)"
 """Dropdown entry while no twin is listed."""
@@ -81,26 +82,32 @@ def load_twin(api: ApiClient, entry: TwinEntry) -> TwinView:
 
 
 class TwinHistoryPanel:
-    """*Part's twins* / *Earlier twin* / *Open twin* in the Twin folder."""
+    """*Part's twins* / *Earlier twin* / *Open twin* in the Twin folder.
 
-    def __init__(self, app: OperatorApp) -> None:
-        self.app = app
+    Args:
+        ctx: The page: server, worker thread, API, status line and the *Part QR* field.
+        show_twin: Loads a twin into the Twin panel (layers, colours, clicks).
+    """
+
+    def __init__(self, ctx: TwinHistoryContext, *, show_twin: Callable[[TwinView], None]) -> None:
+        self.ctx = ctx
+        self._show_twin = show_twin
         self.entries: dict[str, TwinEntry] = {}
-        gui = app.server.gui
+        gui = ctx.server.gui
         with gui.add_folder("Earlier twins", expand_by_default=False):
             self.list_btn = gui.add_button("Part's twins", icon=viser.Icon.HISTORY)
             self.choice = gui.add_dropdown("Twin", options=(NONE,))
             self.open_btn = gui.add_button("Open twin", disabled=True)
             self.md = gui.add_markdown("Lists the twins of the part in *Part QR*.")
-        self.list_btn.on_click(lambda _: app.run_action("part's twins", self.refresh))
-        self.open_btn.on_click(lambda _: app.run_action("open twin", self.open_selected))
+        self.list_btn.on_click(lambda _: ctx.run_action("part's twins", self.refresh))
+        self.open_btn.on_click(lambda _: ctx.run_action("open twin", self.open_selected))
 
     def refresh(self) -> None:
         """List the twins of the part whose QR payload is in the *Part QR* field."""
-        payload = str(self.app.part_qr.value).strip()
+        payload = self.ctx.qr_payload
         if not payload:
             raise ViewerError("type the part's QR payload into Part QR first")
-        history = self.app.api.get_json("/api/v1/parts/by-qr/history", payload=payload)
+        history = self.ctx.api.get_json("/api/v1/parts/by-qr/history", payload=payload)
         entries = twin_entries(history)
         self.entries = {e.label: e for e in entries}
         self.choice.options = tuple(self.entries) or (NONE,)
@@ -115,9 +122,9 @@ class TwinHistoryPanel:
         entry = self.entries.get(str(self.choice.value))
         if entry is None:
             raise ViewerError("no twin chosen: press Part's twins first")
-        twin = load_twin(self.app.api, entry)
-        self.app.flow.show_twin(twin)
-        self.app.set_status(
+        twin = load_twin(self.ctx.api, entry)
+        self._show_twin(twin)
+        self.ctx.set_status(
             f"twin `{entry.twin_id}` ({len(twin.mesh.faces):,} triangles"
             f"{', with A-scans' if twin.ascans is not None else ', no A-scans on record'})."
         )

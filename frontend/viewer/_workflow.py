@@ -21,7 +21,7 @@ from ._twins import TwinHistoryPanel
 from .errors import RoiEditError, ViewerError
 
 if TYPE_CHECKING:
-    from ._app import OperatorApp
+    from ._context import WorkflowContext
 
 STATE_HZ = 30.0
 """Most robot updates per second sent to the browser (the scan publishes at >= 20 Hz)."""
@@ -34,17 +34,22 @@ START_STRATEGIES = ("longest", "closest", "shortest")
 
 
 class WorkflowPanels:
-    """GUI folders 3 (plan), 4 (scan) and 5 (twin) and their actions."""
+    """GUI folders 3 (plan), 4 (scan) and 5 (twin) and their actions.
 
-    def __init__(self, app: OperatorApp) -> None:
-        self.app = app
+    Args:
+        ctx: The page: server, worker thread, API, status line, capture and region,
+            cell choice, robots and the *Display* panel.
+    """
+
+    def __init__(self, ctx: WorkflowContext) -> None:
+        self.ctx = ctx
         self.plan: PlanView | None = None
         self.plan_id: str | None = None
         self.scan_job: str | None = None
         self._path: list[np.ndarray] = []
         self._last_draw = 0.0
         self._lock = threading.Lock()
-        gui = app.server.gui
+        gui = ctx.server.gui
         with gui.add_folder("3 · Plan"):
             self.direction = gui.add_dropdown("Raster along", options=("rows", "cols"))
             self.spacing = gui.add_number("Spacing [mm]", initial_value=20.0, min=2.0, max=100.0)
@@ -59,7 +64,8 @@ class WorkflowPanels:
             self.cancel_btn = gui.add_button("Cancel scan", color="red")
             self.progress = gui.add_progress_bar(0.0)
             self.scan_md = gui.add_markdown("No scan yet.")
-        self._ascan_plot: Any = None
+        self._ascan_plot: viser.GuiUplotHandle | None = None
+        self.normals_h: viser.LineSegmentsHandle | None = None
         self._twin_folder = gui.add_folder("5 · Twin")
         with self._twin_folder:
             self.layer = gui.add_dropdown("Layer", options=("none",))
@@ -67,9 +73,9 @@ class WorkflowPanels:
             self.colorbar = gui.add_image(geo.colorbar_image(), label="colour bar")
             self.colorbar_md = gui.add_markdown("")
             self.pick_md = gui.add_markdown("Twin not available yet.")
-            self.history = TwinHistoryPanel(app)
-        self.plan_btn.on_click(lambda _: app.run_action("plan", self._plan))
-        self.scan_btn.on_click(lambda _: app.run_action("scan", self._scan))
+            self.history = TwinHistoryPanel(ctx, show_twin=self.show_twin)
+        self.plan_btn.on_click(lambda _: ctx.run_action("plan", self._plan))
+        self.scan_btn.on_click(lambda _: ctx.run_action("scan", self._scan))
         self.cancel_btn.on_click(lambda _: self._cancel())
         self.show_normals.on_update(lambda _: self._toggle_normals())
         self.twin: TwinView | None = None
@@ -91,28 +97,26 @@ class WorkflowPanels:
 
     def clear(self) -> None:
         for name in ("/plan", "/scan", "/twin"):
-            reset_group(self.app.server, name)
+            reset_group(self.ctx.server, name)
         self.plan = None
         self.plan_id = None
         self.twin = None
-        self.app.ghost.visible = False
-        display = getattr(self.app, "display", None)  # None while the page is being built
-        if display is not None:
-            display.clear_mesh()
+        self.ctx.ghost.visible = False
+        self.ctx.display.clear_mesh()
 
     # Plan ------------------------------------------------------------------------------
 
     def plan_params(self) -> dict[str, Any]:
         """Params of the ``plan`` job from the current capture, region and options."""
-        app = self.app
-        if app.capture_id is None or app.roi is None:
+        capture_id, editor = self.ctx.capture_id, self.ctx.roi
+        if capture_id is None or editor is None:
             raise ViewerError("take a capture and draw a region first")
         try:
-            roi = app.roi.roi()
+            roi = editor.roi()
         except RoiEditError as exc:
             raise ViewerError(str(exc)) from exc
         return {
-            "capture_id": app.capture_id,
+            "capture_id": capture_id,
             "roi": roi.to_json(),
             "options": {
                 "direction": self.direction.value,
@@ -123,28 +127,28 @@ class WorkflowPanels:
         }
 
     def _plan(self) -> None:
-        app = self.app
+        ctx = self.ctx
         params = self.plan_params()
-        app.set_status("planning …")
-        job_id = app.api.submit_job("plan", params, part_id=app.part_id)
-        outcome = app.api.follow(job_id, app._progress_status("plan"))
+        ctx.set_status("planning …")
+        job_id = ctx.api.submit_job("plan", params, part_id=ctx.part_id)
+        outcome = ctx.api.follow(job_id, ctx.progress_status("plan"))
         if outcome.state != "succeeded" or outcome.result is None:
             raise ViewerError(f"plan job {job_id} {outcome.state}: {outcome.error}")
-        plan = fetch_plan(app.api, outcome.result)
+        plan = fetch_plan(ctx.api, outcome.result)
         self.plan, self.plan_id = plan, plan.plan_id or str(outcome.result["plan_digest"])
-        app.end_drawing()
+        ctx.end_drawing()
         self.show_plan(plan)
         if len(plan.points):
-            app.view_overview(plan.points.mean(axis=0))
-        app.set_status(
+            ctx.view_overview(plan.points.mean(axis=0))
+        ctx.set_status(
             f"plan `{plan.plan_id}`: {len(plan.points)} waypoints, "
             f"{len(plan.rejected)} rejected. Press **Run scan**."
         )
 
     def show_plan(self, plan: PlanView) -> None:
         """Path, waypoint normals, rejected waypoints (red) and the start configuration (ghost)."""
-        scene = self.app.server.scene
-        reset_group(self.app.server, "/plan")
+        scene = self.ctx.server.scene
+        reset_group(self.ctx.server, "/plan")
         if len(plan.points) > 1:
             scene.add_line_segments(
                 "/plan/path", polyline_segments(plan.points), (0, 120, 255), thickness=0.002
@@ -175,15 +179,15 @@ class WorkflowPanels:
                 precision="float32",
             )
         if plan.q_start is not None:
-            self.app.ghost.set_q(plan.q_start)
-            self.app.ghost.visible = True
+            self.ctx.ghost.set_q(plan.q_start)
+            self.ctx.ghost.visible = True
         self.plan_md.content = (
             f"**{len(plan.points)}** waypoints, **{len(plan.rejected)}** rejected (red); "
             f"start configuration shown as a ghost. {plan.summary}"
         )
 
     def _toggle_normals(self) -> None:
-        h = getattr(self, "normals_h", None)
+        h = self.normals_h
         if h is not None:
             h.visible = bool(self.show_normals.value)
 
@@ -192,27 +196,27 @@ class WorkflowPanels:
     def scan_params(self) -> dict[str, Any]:
         if self.plan_id is None:
             raise ViewerError("plan first: the scan follows a plan")
-        app = self.app
+        ctx = self.ctx
         params: dict[str, Any] = {
-            "scene": app.scene_dd.value,
-            "station": int(app.station_dd.value),
+            "scene": ctx.scene_name,
+            "station": ctx.station,
             "plan": self.plan_id,
             "speed": float(self.speed.value) / 1000.0,
         }
-        if app.part_id:
-            params["part_id"] = app.part_id
+        if ctx.part_id:
+            params["part_id"] = ctx.part_id
         return params
 
     def _scan(self) -> None:
-        app = self.app
+        ctx = self.ctx
         params = self.scan_params()
         self._path = []
-        reset_group(app.server, "/scan")
+        reset_group(ctx.server, "/scan")
         self.progress.value = 0.0  # type: ignore[misc]
-        job_id = app.api.submit_job("scan", params, part_id=self.app.part_id)
+        job_id = ctx.api.submit_job("scan", params, part_id=ctx.part_id)
         self.scan_job = job_id
-        app.set_status(f"scan `{job_id}` running …")
-        outcome = app.api.follow(job_id, self._on_scan_event)
+        ctx.set_status(f"scan `{job_id}` running …")
+        outcome = ctx.api.follow(job_id, self._on_scan_event)
         self._draw_path(force=True)
         self.scan_job = None
         if outcome.state != "succeeded" or outcome.result is None:
@@ -224,8 +228,8 @@ class WorkflowPanels:
             f"coverage {100 * float(summary.get('coverage_fraction') or 0):.0f} %, "
             f"force {summary.get('force_mean_n') or 0:.1f} ± {summary.get('force_std_n') or 0:.1f} N."
         )
-        app.set_status(f"scan `{job_id}` succeeded; inspect the twin below.")
-        twin = fetch_twin(app.api, outcome.result)
+        ctx.set_status(f"scan `{job_id}` succeeded; inspect the twin below.")
+        twin = fetch_twin(ctx.api, outcome.result)
         if twin is not None:
             self.show_twin(twin)
 
@@ -247,12 +251,12 @@ class WorkflowPanels:
             now = time.monotonic()
             if now - self._last_draw >= 1.0 / STATE_HZ:
                 self._last_draw = now
-                self.app.robot.set_q(q)
+                self.ctx.robot.set_q(q)
                 self._draw_path()
 
     def _draw_path(self, *, force: bool = False) -> None:
         if len(self._path) > 1:
-            self.app.server.scene.add_line_segments(
+            self.ctx.server.scene.add_line_segments(
                 "/scan/contact_path",
                 polyline_segments(np.asarray(self._path)),
                 (255, 60, 160),
@@ -262,16 +266,16 @@ class WorkflowPanels:
     def _cancel(self) -> None:
         if self.scan_job is not None:
             try:
-                self.app.api.cancel_job(self.scan_job)
+                self.ctx.api.cancel_job(self.scan_job)
             except ViewerError as exc:
-                self.app.set_status(str(exc), error=True)
+                self.ctx.set_status(str(exc), error=True)
 
     # Twin ------------------------------------------------------------------------------
 
     def show_twin(self, twin: TwinView) -> None:
         """Load a twin for inspection: layer choice, colours, clicks (full-resolution data)."""
         self.twin = twin
-        self.app.display.clear_mesh()
+        self.ctx.display.clear_mesh()
         self.layer.options = ("none", *twin.layers)
         value = twin.layers[0] if twin.layers else "none"
         if self.layer.value == value:
@@ -294,7 +298,7 @@ class WorkflowPanels:
         name = self.layer.value
         colours, (lo, hi) = twin.colours(name, show_unscanned=bool(self.unscanned.value))
         # Drawn within the Display panel's budget; the click handler picks on the full mesh.
-        handle = self.app.display.show_mesh("/twin/mesh", twin.mesh, colours)
+        handle = self.ctx.display.show_mesh("/twin/mesh", twin.mesh, colours)
         handle.on_click(self._on_twin_click)
         unit = twin.units.get(name, "")
         self.colorbar_md.content = f"{name}: {lo:.3g} … {hi:.3g} {unit}" if name != "none" else ""
@@ -310,7 +314,7 @@ class WorkflowPanels:
             if self._ascan_plot is not None:
                 self._ascan_plot.remove()
             with self._twin_folder:
-                self._ascan_plot = self.app.server.gui.add_uplot(
+                self._ascan_plot = self.ctx.server.gui.add_uplot(
                     data=(t, a),
                     series=({"label": "t [µs]"}, {"label": "A-scan", "stroke": "blue"}),
                     title="A-scan at the click",

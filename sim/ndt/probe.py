@@ -87,7 +87,7 @@ class SimUltrasonicProbe:
         """Ray footprint points (N·K, 3) in the base frame for poses (N, 4, 4) or (4, 4)."""
         T = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
         p_tcp = np.concatenate([self._offsets, np.zeros((self._offsets.shape[0], 1))], axis=1)
-        pts = np.einsum("nij,kj->nki", T[:, :3, :3], p_tcp) + T[:, None, :3, 3]
+        pts: NDArray[np.float64] = np.einsum("nij,kj->nki", T[:, :3, :3], p_tcp) + T[:, None, :3, 3]
         return pts.reshape(-1, 3)
 
     def fire_at(self, T_base_tcp: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,4 +1,6 @@
-"""Simulated instrumented tap tester: contact force and microphone histories.
+"""The tap model: contact force and microphone histories of an instrumented tap tester.
+
+The sensor on a live pose is :class:`sim.ndt.SimTapTester` (:mod:`sim.ndt.tap_tester`).
 
 Contact (thesis Eq. 6.1, Hsu's two-spring model): the tapper of mass m meets the
 Hertz contact spring k_c in series with the local structural spring k_s,
@@ -41,13 +43,11 @@ like the force within 0.14 ms), but not in the full-period window.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.hardware import TapRecord
 from sim.structure import DefectKind, LocalStructure
 
 from .errors import NdtSimError
@@ -390,96 +390,19 @@ def conversion_fraction(
     log_hj = np.log(_struck_layer(semilocal, params).thickness_m).reshape(n, j)
     contrast = np.abs(1.5 * (log_hj - log_h0[:, None])) @ w_sl
     span = params.conversion_max - params.conversion_min
-    return params.conversion_min + span * (1.0 - np.exp(-contrast / params.conversion_contrast))
+    c: NDArray[np.float64] = params.conversion_min + span * (
+        1.0 - np.exp(-contrast / params.conversion_contrast)
+    )
+    return c
 
 
-PoseFn = Callable[[], NDArray[np.float64]]
-TapQuery = Callable[[NDArray[np.float64]], LocalStructure]
-"""Maps points (K, 3) in the base frame to the structure under them."""
-
-
-class SimTapTester:
-    """Taps at the current tool pose (implements ``TapTester``).
-
-    Args:
-        pose: Callable giving the current T_base_tcp (4, 4).
-        query: Callable giving the structure under base-frame points.
-        rng: Noise source.
-        params: Tapper parameters.
-        sample_rate_hz: Sampling rate [Hz].
-        duration_s: Record length [s].
-        footprint_radius_m: Radius of the struck region sampled around the tcp [m]
-            (0 = the tcp point only).
-        semilocal_radii_m: Radii [m] of the rings (8 points each) that sample the
-            semi-locality for the modal-conversion contrast; empty = none.
-    """
-
-    def __init__(
-        self,
-        pose: PoseFn,
-        query: TapQuery,
-        *,
-        rng: np.random.Generator,
-        params: TapperParams | None = None,
-        sample_rate_hz: float = 500e3,
-        duration_s: float = 4e-3,
-        footprint_radius_m: float = 0.005,
-        semilocal_radii_m: tuple[float, ...] = (0.02, 0.04),
-    ) -> None:
-        self._pose = pose
-        self._query = query
-        self._rng = rng
-        self.params = params or TapperParams()
-        self.sample_rate_hz = sample_rate_hz
-        self.duration_s = duration_s
-        if footprint_radius_m > 0.0:
-            self._offsets = np.concatenate([np.zeros((1, 2)), _ring(footprint_radius_m, 6)])
-            self._weights = np.array([2.0, 1, 1, 1, 1, 1, 1]) / 8.0
-        else:
-            self._offsets, self._weights = np.zeros((1, 2)), np.ones(1)
-        rings = [_ring(r, 8) for r in semilocal_radii_m]
-        self._ring_offsets = np.concatenate(rings) if rings else np.zeros((0, 2))
-
-    @staticmethod
-    def _points_base(T: NDArray[np.float64], offsets: NDArray[np.float64]) -> NDArray[np.float64]:
-        p_tcp = np.concatenate([offsets, np.zeros((offsets.shape[0], 1))], axis=1)
-        return (np.einsum("nij,kj->nki", T[:, :3, :3], p_tcp) + T[:, None, :3, 3]).reshape(-1, 3)
-
-    def _ask(self, pts: NDArray[np.float64]) -> LocalStructure:
-        structure = self._query(pts)
-        if len(structure) != pts.shape[0]:
-            raise NdtSimError(
-                f"query answered {len(structure)} points for {pts.shape[0]}", field="query"
-            )
-        return structure
-
-    def tap_at(self, T_base_tcp: NDArray[np.float64]) -> TapSignals:
-        """Taps at N poses (N, 4, 4) without moving (for grids and tests)."""
-        T = np.asarray(T_base_tcp, dtype=np.float64).reshape(-1, 4, 4)
-        structure = self._ask(self._points_base(T, self._offsets))
-        semilocal = None
-        if self._ring_offsets.shape[0]:
-            semilocal = self._ask(self._points_base(T, self._ring_offsets))
-        return synthesize_taps(
-            structure,
-            params=self.params,
-            sample_rate_hz=self.sample_rate_hz,
-            duration_s=self.duration_s,
-            rng=self._rng,
-            positions_m=T[:, :3, 3],
-            footprint_weights=self._weights,
-            semilocal=semilocal,
-        )
-
-    def tap(self) -> TapRecord:
-        """Tap once at the current pose."""
-        T = np.asarray(self._pose(), dtype=np.float64)
-        sig = self.tap_at(T[None])
-        return TapRecord(
-            t_s=sig.t_s, force_n=sig.force_n[0], sound=sig.sound[0], T_base_tcp=T.copy()
-        )
-
-
-def _ring(radius_m: float, count: int) -> NDArray[np.float64]:
-    ang = 2.0 * np.pi * np.arange(count) / count
-    return radius_m * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+__all__ = [
+    "TapSignals",
+    "TapperParams",
+    "contact_stiffness",
+    "contact_time",
+    "conversion_fraction",
+    "hertz_stiffness",
+    "structural_stiffness",
+    "synthesize_taps",
+]

@@ -166,7 +166,8 @@ def echo_spectra(
     # OpenBLAS took 1.4 s for what one thread does in 5 ms).
     with threadpool_limits(1, user_api="blas"):
         out = np.matmul(steps.transpose(0, 2, 1), base)  # (S, nb, B)
-    return out.reshape(len(z), -1)[:, :n]
+    sums: NDArray[np.complex128] = out.reshape(len(z), -1)[:, :n]
+    return sums
 
 
 def synthesize_ascans(

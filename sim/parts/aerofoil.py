@@ -7,9 +7,11 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from backend.core.arrays import F64
+
 from ..structure import CFRP
 from .heightfield import HeightFieldPart
-from .part import F64, Decorations
+from .part import Decorations
 
 
 class AerofoilParams(BaseModel):

@@ -8,9 +8,11 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from backend.core.arrays import F64
+
 from ..structure import GFRP
 from .heightfield import HeightFieldPart
-from .part import F64, Decorations
+from .part import Decorations
 
 
 class BowlParams(BaseModel):

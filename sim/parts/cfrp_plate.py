@@ -8,9 +8,11 @@ import numpy as np
 import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 
+from backend.core.arrays import F64
+
 from ..structure import CFRP
-from .heightfield import HeightFieldPart
-from .part import F64, Decorations
+from .heightfield import FlatPlate
+from .part import Decorations
 
 
 class CFRPPlateParams(BaseModel):
@@ -26,22 +28,17 @@ class CFRPPlateParams(BaseModel):
     mesh_step: float = Field(0.05, gt=0)
 
 
-class CFRPPlate(HeightFieldPart):
+class CFRPPlate(FlatPlate):
     """A flat CFRP plate centred on the origin with struts bonded underneath along y."""
 
     kind: ClassVar[str] = "cfrp_plate"
     Params: ClassVar[type[BaseModel]] = CFRPPlateParams
+    p: CFRPPlateParams
 
     def __init__(self, params: CFRPPlateParams, decorations: Decorations) -> None:
         self.p = params
         self.thickness_m = params.thickness
         super().__init__(CFRP, decorations, params.mesh_step)
-
-    def height(self, x: F64, y: F64) -> F64:
-        return np.zeros_like(x)
-
-    def domain(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        return (-0.5 * self.p.width, 0.5 * self.p.width), (-0.5 * self.p.depth, 0.5 * self.p.depth)
 
     @property
     def strut_x(self) -> F64:

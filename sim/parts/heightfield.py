@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import abc
+from typing import Protocol
 
 import numpy as np
 
-from .part import F64, Part
+from backend.core.arrays import F64
+
+from .part import Part
 
 
 class HeightFieldPart(Part):
@@ -22,3 +25,24 @@ class HeightFieldPart(Part):
 
     def uv_of(self, points_part: F64) -> F64:
         return np.asarray(points_part, dtype=np.float64).reshape(-1, 3)[:, :2].copy()
+
+
+class _PlateSize(Protocol):
+    width: float
+    depth: float
+
+
+class FlatPlate(HeightFieldPart):
+    """A flat plate centred on the origin, top face at z = 0.
+
+    Subclasses set ``p`` (their params, with ``width`` along x and ``depth`` along y [m])
+    before ``HeightFieldPart.__init__`` builds the mesh.
+    """
+
+    p: _PlateSize
+
+    def height(self, x: F64, y: F64) -> F64:
+        return np.zeros_like(x)
+
+    def domain(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return (-0.5 * self.p.width, 0.5 * self.p.width), (-0.5 * self.p.depth, 0.5 * self.p.depth)

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..structure import GFRP
-from .heightfield import HeightFieldPart
-from .part import F64, Decorations
+from .heightfield import FlatPlate
+from .part import Decorations
 
 
 class HoledPlateParams(BaseModel):
@@ -22,19 +21,14 @@ class HoledPlateParams(BaseModel):
     mesh_step: float = Field(0.05, gt=0)
 
 
-class HoledPlate(HeightFieldPart):
+class HoledPlate(FlatPlate):
     """A flat plate centred on the origin, top face at z = 0."""
 
     kind: ClassVar[str] = "holed_plate"
     Params: ClassVar[type[BaseModel]] = HoledPlateParams
+    p: HoledPlateParams
 
     def __init__(self, params: HoledPlateParams, decorations: Decorations) -> None:
         self.p = params
         self.thickness_m = params.thickness
         super().__init__(GFRP, decorations, params.mesh_step)
-
-    def height(self, x: F64, y: F64) -> F64:
-        return np.zeros_like(x)
-
-    def domain(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        return (-0.5 * self.p.width, 0.5 * self.p.width), (-0.5 * self.p.depth, 0.5 * self.p.depth)

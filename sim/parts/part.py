@@ -21,13 +21,12 @@ import trimesh
 from numpy.typing import NDArray
 from scipy.spatial import Delaunay
 
+from backend.core.arrays import F64
 from backend.core.transforms import invert_T, transform_points
 
 from ..errors import SimError
 from ..markers import QRMarker, marker_albedo, planar_corners, qr_modules, tangent_frame
 from ..structure import DefectKind, LocalStructure, Material
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -241,7 +240,7 @@ class Part(abc.ABC):
         du = self.surface(uv + np.array([h, 0.0])) - self.surface(uv - np.array([h, 0.0]))
         dv = self.surface(uv + np.array([0.0, h])) - self.surface(uv - np.array([0.0, h]))
         n = self._normal_sign * np.cross(du, dv)
-        return n / np.linalg.norm(n, axis=1, keepdims=True)
+        return np.asarray(n / np.linalg.norm(n, axis=1, keepdims=True))
 
     def frame_at(
         self,
@@ -421,4 +420,4 @@ def value_noise(points: F64, cell_m: float, seed: int = 7) -> F64:
     for i in range(len(k)):  # elementwise, not BLAS (see sim.world.affine)
         arg = k32[i, 0] * p[:, 0] + k32[i, 1] * p[:, 1] + k32[i, 2] * p[:, 2] + ph32[i]
         total += np.sin(arg, out=arg)
-    return np.clip(total.astype(np.float64) / np.sqrt(3.0), -1.0, 1.0)
+    return np.asarray(np.clip(total.astype(np.float64) / np.sqrt(3.0), -1.0, 1.0))

@@ -8,9 +8,11 @@ import numpy as np
 import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 
+from backend.core.arrays import F64
+
 from ..errors import SimError
 from ..structure import GFRP
-from .part import F64, Decorations, Part
+from .part import Decorations, Part
 
 
 class SphereParams(BaseModel):
@@ -58,7 +60,7 @@ class Sphere(Part):
 
     def normals(self, uv: F64, h: float = 1e-6) -> F64:
         s = self.surface(uv)
-        return s / np.linalg.norm(s, axis=1, keepdims=True)
+        return np.asarray(s / np.linalg.norm(s, axis=1, keepdims=True))
 
     def _build_mesh(self) -> tuple[trimesh.Trimesh, F64]:
         ico = trimesh.creation.icosphere(subdivisions=self.p.subdivisions, radius=self.p.radius)

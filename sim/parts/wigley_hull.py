@@ -18,8 +18,10 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from backend.core.arrays import F64
+
 from ..structure import GFRP
-from .part import F64, Decorations, Part
+from .part import Decorations, Part
 
 
 class WigleyHullParams(BaseModel):

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-F64 = NDArray[np.float64]
+from backend.core.arrays import F64
 
 
 @dataclass(frozen=True)
@@ -283,7 +283,8 @@ class ContactSolver:
     @property
     def f_friction(self) -> F64:
         """Friction force (K, 3) at each contact [N] (base frame)."""
-        return self._w_fric[:, None] * np.asarray(self._vhat)
+        f: F64 = self._w_fric[:, None] * np.asarray(self._vhat)
+        return f
 
     def wrench_list(self, T_base_tcp: list[list[float]]) -> list[float]:
         """:meth:`wrench_tcp` as 6 floats, from the tcp pose as nested lists (4 × 4)."""

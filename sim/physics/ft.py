@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from .world import PhysicsCell
+    from .physics_cell import PhysicsCell
 
 
 #: Readings' worth of noise drawn at a time.

@@ -12,16 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from backend.core.arrays import F64
 from backend.core.transforms import make_T
 from backend.robot import ik_tcp, nearest_solution
 
 from .errors import PhysicsError
+from .physics_cell import PhysicsCell
 from .robot import SimRobot
-from .world import PhysicsCell
-
-F64 = NDArray[np.float64]
+from .surface import closest_surface_points
 
 #: A comfortable elbow-up, wrist-down reference configuration [rad].
 Q_REF = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
@@ -29,7 +29,7 @@ Q_REF = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
 
 def surface_frame(mesh_base: trimesh.Trimesh, near_base: ArrayLike) -> tuple[F64, F64]:
     """Closest true-surface point (3,) to ``near_base`` and its outward normal (3,)."""
-    p, _, tri = trimesh.proximity.closest_point(mesh_base, np.asarray(near_base, float)[None])
+    p, _, tri = closest_surface_points(mesh_base, np.asarray(near_base, float)[None])
     return p[0], np.asarray(mesh_base.face_normals[tri[0]], dtype=np.float64)
 
 

@@ -23,14 +23,14 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from backend.core.arrays import F64
 from backend.hardware import RobotState
 from backend.robot import UR10E, RobotDescription
 
 from .errors import PhysicsError
 from .ft import SimForceTorqueSensor
-from .world import PhysicsCell
+from .physics_cell import PhysicsCell
 
-F64 = NDArray[np.float64]
 Mode = Literal["hold", "position", "velocity", "tcp_velocity", "stop"]
 RANGE_TOL_RAD = 1e-9
 """How far outside its range [rad] a commanded joint position may lie (rounding) before it is
@@ -291,7 +291,8 @@ class SimRobot:
         mujoco.mju_cholFactor(A, 0.0)
         mujoco.mju_cholSolve(self._y, A, twist)
         mujoco.mju_mulMatTVec(self._qd_full, J, self._y)
-        return self._qd_full.tolist()[:6]
+        qd: list[float] = self._qd_full.tolist()[:6]
+        return qd
 
     def _limit(self, c: list[float]) -> tuple[F64, bool, bool]:
         """Scale a command uniformly (keeps Cartesian direction) into the speed/accel limits.

@@ -16,14 +16,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import open3d as o3d
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import invert_T, make_T, transform_points
 
+from ..world import raycasting_scene
 from .errors import PhysicsError
-
-F64 = NDArray[np.float64]
 
 #: Depth of the pit that stands in for a hole or the space beyond the part [m].
 HOLE_DEPTH_M = 0.03
@@ -149,11 +150,16 @@ def heightfield_from_mesh(mesh_base: trimesh.Trimesh, patch: ContactPatch) -> He
     origins_local = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, top)])
     origins = transform_points(T0, origins_local)
     dirs = np.broadcast_to(-T0[:3, 2], origins.shape).copy()
-    locs, ray_idx, _ = mesh_base.ray.intersects_location(origins, dirs, multiple_hits=False)
+    # Open3D's ray caster (float32, like Embree): trimesh's own is ~40x slower here.
+    rays = np.hstack([origins, dirs]).astype(np.float32)
+    t_hit = (
+        raycasting_scene([mesh_base]).cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy()
+    )
+    ray_idx = np.nonzero(np.isfinite(t_hit))[0]
     if len(ray_idx) == 0:
         raise PhysicsError("the contact patch does not cover the part: no ray met its surface")
     depth = np.full(X.size, np.nan)
-    depth[ray_idx] = np.einsum("ij,j->i", locs - origins[ray_idx], -T0[:3, 2])
+    depth[ray_idx] = t_hit[ray_idx]  # along the unit ray −z of the tangent frame [m]
     h = top - depth
     hit = np.isfinite(h)
     h[~hit] = np.nanmin(h) - HOLE_DEPTH_M
@@ -161,8 +167,24 @@ def heightfield_from_mesh(mesh_base: trimesh.Trimesh, patch: ContactPatch) -> He
     return HeightField(T0, (float(hx), float(hy)), heights, hit.reshape(nrow, ncol))
 
 
+def closest_surface_points(
+    mesh_base: trimesh.Trimesh, points_base: ArrayLike
+) -> tuple[F64, F64, NDArray[np.int64]]:
+    """Closest points on a mesh to points (N, 3), all in the mesh's frame.
+
+    Returns:
+        The closest points (N, 3) [m], their unsigned distances (N,) [m] and the ids (N,)
+        of the triangles they lie on.
+    """
+    p = np.asarray(points_base, dtype=np.float64).reshape(-1, 3)
+    closest, dist, tri = trimesh.proximity.closest_point(mesh_base, p)  # type: ignore[no-untyped-call, unused-ignore]
+    return (
+        np.asarray(closest, dtype=np.float64),
+        np.asarray(dist, dtype=np.float64),
+        np.asarray(tri, dtype=np.int64),
+    )
+
+
 def surface_distance(mesh_base: trimesh.Trimesh, points_base: ArrayLike) -> F64:
     """Unsigned distance (N,) [m] from points (N, 3) to the true surface."""
-    p = np.asarray(points_base, dtype=np.float64).reshape(-1, 3)
-    _, dist, _ = trimesh.proximity.closest_point(mesh_base, p)
-    return np.asarray(dist, dtype=np.float64)
+    return closest_surface_points(mesh_base, points_base)[1]

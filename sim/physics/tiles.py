@@ -19,11 +19,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.arrays import F64
 from backend.core.transforms import invert_T, quat_wxyz_from_matrix, transform_points
 
 from .surface import HeightField
-
-F64 = NDArray[np.float64]
 
 #: Tile thickness [m]: thick enough that a proxy sphere never tunnels through.
 TILE_THICKNESS_M = 0.004

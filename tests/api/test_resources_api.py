@@ -19,13 +19,6 @@ from tests.perception.test_capture import make_capture_files
 PROBLEM = "application/problem+json"
 
 
-@pytest.fixture(params=["sqlite", "postgres"])
-def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'api.db'}"
-    return str(request.getfixturevalue("postgres_schema_url"))
-
-
 @pytest.fixture
 def client(db_url: str, tmp_path: Path) -> Iterator[TestClient]:
     upgrade(db_url)

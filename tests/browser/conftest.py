@@ -48,8 +48,8 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
     from backend.api import create_app
     from backend.core.settings import Settings
     from backend.db.migrate import upgrade
+    from frontend import mount_static
     from frontend.viewer import start_viewer
-    from frontend.web import mount_static
 
     data = tmp_path_factory.mktemp("cell")
     settings = Settings(data_dir=data, api_port=free_port(), viewer_port=free_port(), job_workers=1)

@@ -9,7 +9,10 @@ import numpy as np
 
 from backend.control import ContactScanner, ScanConfig, ScanResult, plan_from_dict
 from backend.control import start_configuration as planned_start
-from sim.cell import Faults, SimCell, TruthLog, build_cell, start_configuration, truth_raster_plan
+from sim.cell import SimCell, build_cell
+from sim.faults import Faults
+from sim.scan_truth import TruthLog
+from sim.truth_plan import start_configuration, truth_raster_plan
 
 
 @dataclass

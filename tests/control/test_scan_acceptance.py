@@ -3,7 +3,7 @@
 hull_section station 0: a simulated capture, an operator ROI of 0.3 × 0.15 m of surface and
 the real planner (``backend.planning.make_plan``) make the plan; it runs at 30 mm/s. The
 full 1.0 × 0.5 m ROI runs in ``bench/scan.py`` (too slow for the suite). cfrp_plate: the
-delaminations are scanned with ground-truth rasters (``sim.cell.truth_raster_plan``, a
+delaminations are scanned with ground-truth rasters (``sim.truth_plan.truth_raster_plan``, a
 test fixture) centred on them; the C-scans are compared with their true footprints.
 """
 
@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from backend.reconstruction import distance_to_mesh, write_scan_dir
-from sim.cell import plan_station_roi, roi_true_surface, truth_metrics
+from bench.station_plan import plan_station_roi
+from sim.scan_truth import roi_true_surface, truth_metrics
 from sim.structure import DefectKind
 
 from .conftest import Run, run_plan, run_scan

@@ -9,7 +9,8 @@ import typer
 from typer.testing import CliRunner
 
 from backend.cli.scan import register
-from sim.cell import build_cell, truth_raster_plan
+from sim.cell import build_cell
+from sim.truth_plan import truth_raster_plan
 
 
 def test_scan_cli_writes_the_scan_directory(tmp_path: Path) -> None:

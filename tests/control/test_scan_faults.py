@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.cell import Faults
+from sim.faults import Faults
 
 from .conftest import run_scan, scan_rows, truth_contact
 

@@ -18,9 +18,11 @@ from backend.jobs import lifecycle, submit
 from backend.jobs.events import Event
 from backend.jobs.runner import run_claimed
 from backend.storage import ArtifactStore
-from sim.cell import build_cell, truth_raster_plan
+from sim.cell import build_cell
+from sim.truth_plan import truth_raster_plan
 
-from ..jobs.support import fast_settings, migrated_factory
+from ..databases import migrated_factory
+from ..jobs.support import fast_settings
 
 
 class Collect:

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from backend.core.transforms import look_at, transform_points
+from backend.ndt import colormap
 from backend.perception.cloud import backproject
 from frontend.viewer import _geometry as geo
 
@@ -24,7 +25,7 @@ def _camera() -> np.ndarray:
 
 def _pixel_point(T: np.ndarray, u: float, v: float, depth: float) -> np.ndarray:
     p_cam = np.linalg.inv(K) @ np.array([u, v, 1.0]) * depth
-    return transform_points(T, p_cam[None])[0]
+    return np.asarray(transform_points(T, p_cam[None])[0])
 
 
 def test_board_covers_the_field_of_view() -> None:
@@ -97,13 +98,10 @@ def test_display_cloud_is_float32_exact_to_a_micrometre() -> None:
     assert len(sub) == int(np.count_nonzero(depth[::2, ::2] >= 0.3))
 
 
-def test_colormap_ends_and_nan() -> None:
-    c = geo.colormap(np.array([0.0, 1.0, np.nan, 5.0, -1.0]), 0.0, 1.0)
-    np.testing.assert_array_equal(c[0], [68, 1, 84])
-    np.testing.assert_array_equal(c[1], [253, 231, 37])
-    np.testing.assert_array_equal(c[2], [128, 128, 128])
-    np.testing.assert_array_equal(c[3], c[1])  # clipped
-    np.testing.assert_array_equal(c[4], c[0])
+def test_colorbar_is_the_shared_ndt_colour_map() -> None:
     bar = geo.colorbar_image(100, 10)
     assert bar.shape == (10, 100, 3)
     np.testing.assert_array_equal(bar[0, 0], [68, 1, 84])
+    np.testing.assert_array_equal(bar[0, -1], [253, 231, 37])
+    np.testing.assert_array_equal(bar[0], colormap(np.linspace(0.0, 1.0, 100), 0.0, 1.0))
+    np.testing.assert_array_equal(bar[9], bar[0])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from frontend.viewer._geometry import colormap
+from backend.ndt import colormap
 from frontend.viewer._lod import decimate_mesh, subsample_cloud
 from frontend.viewer._results import UNSCANNED_RGB, TwinView
 from frontend.viewer.errors import ViewerError

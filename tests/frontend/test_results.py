@@ -15,26 +15,43 @@ from frontend.viewer._results import (
     tcp_positions,
     twin_from_ply,
 )
+from frontend.viewer.errors import ViewerError
+from tests.formats.support import tiny_plan_document
 
 
 def test_plan_document_to_view() -> None:
-    doc = {
-        "waypoints": [
-            {"p": [0.5, 0.0, 0.1], "n": [0, 0, 1], "segment": 0},
-            {"p": [0.52, 0.0, 0.1], "n": [0, 0, 1], "segment": 0},
-        ],
-        "rejected": [{"index": 7, "p": [0.6, 0.1, 0.1], "reason": "collision"}],
-        "joint_path": [[0.1, -1.2, 1.3, -1.6, -1.5, 0.2], [0.0] * 6],
-        "strategy": "longest",
-        "approach": {"duration_s": 2.5, "used_rrt": False},
+    q0 = [0.1, -1.2, 1.3, -1.6, -1.5, 0.2]
+    approach = {
+        "path": [[0.0] * 6, q0],
+        "times": [0.0, 2.5],
+        "used_rrt": False,
+        "duration_s": 2.5,
+        "length_rad": 2.0,
+        "checked_resolution_rad": 0.01,
+        "standoff_m": 0.05,
     }
+    rejected = {
+        "index": 7,
+        "p": [0.6, 0.1, 0.1],
+        "segment": 0,
+        "reason": "collision",
+        "detail": "x",
+    }
+    doc = tiny_plan_document(
+        [[0.5, 0.0, 0.1], [0.52, 0.0, 0.1]],
+        [q0, [0.0] * 6],
+        strategy="longest",
+        approach=approach,
+        rejected=[rejected],
+    )
     v = plan_from_document("p1", doc)
     assert v.points.shape == (2, 3) and v.normals.shape == (2, 3)
     np.testing.assert_allclose(v.rejected, [[0.6, 0.1, 0.1]])
-    np.testing.assert_allclose(v.q_start, doc["joint_path"][0])
+    assert v.q_start is not None
+    np.testing.assert_allclose(v.q_start, [0.1, -1.2, 1.3, -1.6, -1.5, 0.2])
     assert "longest" in v.summary and "joint line" in v.summary
-    empty = plan_from_document("p2", {"waypoints": [], "rejected": [], "joint_path": []})
-    assert empty.points.shape == (0, 3) and empty.q_start is None
+    with pytest.raises(ViewerError, match=r"plan\.json: waypoints"):
+        plan_from_document("p2", {**doc, "waypoints": []})
 
 
 def test_tcp_positions_match_fk_and_tool() -> None:

@@ -48,7 +48,8 @@ class _Api:
     """The two REST calls load_twin makes, served from memory."""
 
     def __init__(self, jobs: dict[str, Any], artifacts: dict[str, bytes]) -> None:
-        self.jobs, self.artifacts, self.calls = jobs, artifacts, []
+        self.jobs, self.artifacts = jobs, artifacts
+        self.calls: list[tuple[str, str]] = []
 
     def job(self, job_id: str) -> dict[str, Any]:
         self.calls.append(("job", job_id))

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from backend.api import create_app
 from backend.core.settings import Settings
 from backend.db.migrate import upgrade
-from frontend.web import mount_static
+from frontend import mount_static
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Helpers shared by the job-engine tests: migrated databases, settings, waiting."""
+"""Helpers shared by the job-engine tests: settings, waiting for job states and events."""
 
 from __future__ import annotations
 
@@ -10,17 +10,10 @@ from typing import TypeVar
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
-from backend.db.migrate import upgrade
 from backend.db.models import Job
-from backend.db.session import make_engine, make_session_factory
+from backend.jobs.events import Event, Subscription, is_final
 
 T = TypeVar("T")
-
-
-def migrated_factory(url: str) -> sessionmaker[Session]:
-    """Run the Alembic migrations on ``url`` and return a session factory for it."""
-    upgrade(url)
-    return make_session_factory(make_engine(url))
 
 
 def fast_settings(data_dir: Path, database_url: str, **overrides: object) -> Settings:
@@ -48,6 +41,19 @@ def wait_for(predicate: Callable[[], T | None], timeout: float, what: str, poll:
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         time.sleep(poll)
+
+
+async def collect_events(sub: Subscription, timeout: float, poll: float) -> list[Event]:
+    """A subscription's events until one with a final state, or until ``timeout`` [s]."""
+    events: list[Event] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        event = await sub.get(poll)
+        if event is not None:
+            events.append(event)
+            if is_final(event):
+                break
+    return events
 
 
 def load(factory: sessionmaker[Session], job_id: str) -> Job:

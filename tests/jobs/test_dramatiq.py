@@ -19,10 +19,11 @@ from backend.core.settings import Settings
 from backend.db.models import JobState
 from backend.jobs import submit
 from backend.jobs.dramatiq_backend import DramatiqBackend
-from backend.jobs.events import Event, is_final
+from backend.jobs.events import Event
 from backend.jobs.kinds import load_kinds
+from tests.databases import migrated_factory
 
-from .support import fast_settings, load, migrated_factory, wait_for, wait_state
+from .support import collect_events, fast_settings, load, wait_for, wait_state
 
 pytestmark = pytest.mark.redis
 load_kinds()
@@ -53,9 +54,7 @@ def cell(
     factory = migrated_factory(url)
     settings = fast_settings(tmp_path, url, job_backend="dramatiq", broker_url=redis_url)
     queue = f"test-{uuid.uuid4().hex[:10]}"
-    backend = DramatiqBackend(
-        settings=settings, session_factory=factory, store=None, queue_name=queue
-    )
+    backend = DramatiqBackend(settings=settings, session_factory=factory, queue_name=queue)
     log = open(tmp_path / "worker.log", "wb")  # noqa: SIM115 - closed below
     worker = subprocess.Popen(
         [sys.executable, "-m", "backend.cli.worker", "--processes", "1", "--threads", "2"],
@@ -94,17 +93,10 @@ def test_jobs_run_on_the_worker_with_events(cell: tuple) -> None:
     async def follow() -> tuple[str, list[Event]]:
         with factory() as session:
             job_id = submit(session, kind="selftest.sleep", params={"seconds": 1, "steps": 5}).id
-        events: list[Event] = []
         async with backend.events.subscribe(job_id) as sub:
             backend.enqueue(job_id)
             backend.enqueue(job_id)  # a duplicate (redelivered) message must not run it twice
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:
-                event = await sub.get(1.0)
-                if event is not None:
-                    events.append(event)
-                    if is_final(event):
-                        break
+            events = await collect_events(sub, 60, poll=1.0)
         return job_id, events
 
     job_id, events = asyncio.run(follow())

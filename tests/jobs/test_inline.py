@@ -17,12 +17,12 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.db.models import Job, JobState
 from backend.jobs import request_cancel, submit
-from backend.jobs.events import Event, is_final
+from backend.jobs.events import Event
 from backend.jobs.inline import InlineBackend
 from backend.jobs.kinds import load_kinds
-from backend.storage import ArtifactStore
+from tests.databases import migrated_factory
 
-from .support import fast_settings, load, migrated_factory, wait_for, wait_state
+from .support import collect_events, fast_settings, load, wait_for, wait_state
 
 load_kinds()
 FINAL = {"succeeded", "failed", "cancelled"}
@@ -34,9 +34,7 @@ def pool(tmp_path_factory: pytest.TempPathFactory) -> Iterator[InlineBackend]:
     root = tmp_path_factory.mktemp("inline")
     url = f"sqlite:///{root / 'jobs.db'}"
     factory = migrated_factory(url)
-    backend = InlineBackend(
-        settings=fast_settings(root, url), session_factory=factory, store=ArtifactStore(root / "a")
-    )
+    backend = InlineBackend(settings=fast_settings(root, url), session_factory=factory)
     backend.start()
     yield backend
     backend.stop()
@@ -63,17 +61,10 @@ def _run_and_collect(
     """Submit a job while subscribed to its events; collect them until the final state."""
 
     async def main() -> tuple[str, list[Event]]:
-        events: list[Event] = []
         job_id = await asyncio.to_thread(_submit_quiet, backend, params)
         async with backend.events.subscribe(job_id) as sub:
             backend.enqueue(job_id)
-            deadline = time.monotonic() + timeout
-            while time.monotonic() < deadline:
-                event = await sub.get(0.5)
-                if event is not None:
-                    events.append(event)
-                    if is_final(event):
-                        break
+            events = await collect_events(sub, timeout, poll=0.5)
         return job_id, events
 
     return asyncio.run(main())
@@ -178,7 +169,7 @@ def test_overdue_worker_is_killed_and_replaced(pool: InlineBackend) -> None:
 
 
 def _ago(seconds: float) -> Any:
-    from backend.jobs.lifecycle import utcnow
+    from backend.core.clock import utcnow
 
     return utcnow() - timedelta(seconds=seconds)
 
@@ -220,8 +211,7 @@ def test_queued_jobs_survive_a_restart(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'jobs.db'}"
     factory: sessionmaker[Session] = migrated_factory(url)
     settings = fast_settings(tmp_path, url, job_workers=1)
-    store = ArtifactStore(tmp_path / "a")
-    first = InlineBackend(settings=settings, session_factory=factory, store=store, stop_wait_s=0.2)
+    first = InlineBackend(settings=settings, session_factory=factory, stop_wait_s=0.2)
     first.start()
     with factory() as session:
         long_id = submit(session, kind="selftest.sleep", params={"seconds": 2, "steps": 20}).id
@@ -234,7 +224,7 @@ def test_queued_jobs_survive_a_restart(tmp_path: Path) -> None:
     assert "shut down" in (interrupted.message or "")
     assert load(factory, later_id).state == JobState.queued
 
-    second = InlineBackend(settings=settings, session_factory=factory, store=store)
+    second = InlineBackend(settings=settings, session_factory=factory)
     second.start()  # nothing is enqueued: the workers find the queued rows themselves
     try:
         for job_id in (long_id, later_id):

@@ -12,6 +12,7 @@ import sqlalchemy as sa
 from pydantic import BaseModel
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.core.clock import utcnow
 from backend.core.errors import InvalidInputError
 from backend.db.crud.parts import create_part
 from backend.db.models import Job, JobState
@@ -33,6 +34,7 @@ from backend.jobs import (
 from backend.jobs.events import Event
 from backend.jobs.kinds import load_kinds
 from backend.jobs.monitor import HeartbeatMonitor
+from backend.storage import ArtifactStore
 
 from .support import fast_settings, load
 
@@ -50,7 +52,7 @@ def _age(factory: sessionmaker[Session], job_id: str, seconds: float, column: st
         session.execute(
             sa.update(Job)
             .where(Job.id == job_id)
-            .values({column: lifecycle.utcnow() - timedelta(seconds=seconds)})
+            .values({column: utcnow() - timedelta(seconds=seconds)})
         )
 
 
@@ -242,7 +244,7 @@ def test_context_reports_progress_and_sees_cancel(
         attempt=1,
         settings=fast_settings(tmp_path, "sqlite://"),
         session_factory=factory,
-        store=None,
+        store=ArtifactStore(tmp_path / "artifacts"),
         events=sink,
         timeout_s=60.0,
     )

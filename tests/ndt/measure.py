@@ -22,7 +22,7 @@ from backend.ndt import (
 )
 from sim.ndt import SimTapTester, SimUltrasonicProbe, TapperParams, UtProbeConfig
 from sim.ndt import contact_stiffness as model_stiffness
-from sim.structure import CFRP, DefectKind
+from sim.structure import CFRP, DefectKind, LocalStructure
 from tests.ndt.structures import (
     FS_UT,
     HullPanel,
@@ -59,7 +59,7 @@ def ut_line(frequency_hz: float) -> dict[str, float]:
 def ut_cscan_iou(frequency_hz: float) -> float:
     defect = RectDefect(0.012, 0.042, 0.010, 0.030, 0.003, DefectKind.delamination)
 
-    def query(p: np.ndarray) -> tuple:
+    def query(p: np.ndarray) -> tuple[LocalStructure, np.ndarray]:
         film = 0.3e-3 + 0.2e-3 * np.sin(p[:, 0] / 0.011) * np.cos(p[:, 1] / 0.013)
         return flat_cfrp(p[:, :2], [defect]), film
 
@@ -102,7 +102,10 @@ def tap_panel(params: TapperParams, cell: float = 0.0125) -> dict[str, float]:
         "tau median [ms]": 1e3 * float(np.median(tau)),
         "tau |meas/model-1| max [%]": 100 * float(np.max(np.abs(tau / sig.contact_time_s - 1))),
     }
-    grid = lambda v: cscan_grid(xy, v, cell, origin_m=[0, 0]).image  # noqa: E731
+
+    def grid(v: np.ndarray) -> np.ndarray:
+        return cscan_grid(xy, v, cell, origin_m=[0, 0]).image
+
     defects = [grid(d.contains(xy).astype(float)) > 0.5 for d in panel.defects]
     near = ndimage.binary_dilation(np.any(defects, axis=0), iterations=2)
     bays = grid((panel.structure_at(xy).stiffener == 0).astype(float)) > 0.5
@@ -137,7 +140,7 @@ def main() -> None:
             print(f"tap {label:16s} {k:44s} {v:.3f}")
 
 
-def flat_hull():  # type: ignore[no-untyped-def]
+def flat_hull() -> LocalStructure:
     return HullPanel().structure_at(np.array([[0.2, 0.2]]))
 
 

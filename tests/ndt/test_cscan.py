@@ -8,7 +8,7 @@ import pytest
 from backend.hardware import UltrasonicProbe
 from backend.ndt import NdtError, cscan_grid, front_wall, gate
 from sim.ndt import SimUltrasonicProbe, UtProbeConfig
-from sim.structure import DefectKind
+from sim.structure import DefectKind, LocalStructure
 from tests.ndt.structures import RectDefect, flat_cfrp
 
 
@@ -39,7 +39,7 @@ def test_gated_cscan_recovers_the_defect_footprint(frequency_hz: float) -> None:
     defect = RectDefect(0.012, 0.042, 0.010, 0.030, 0.003, DefectKind.delamination)
     rng = np.random.default_rng(7)
 
-    def query(points_base: np.ndarray) -> tuple:
+    def query(points_base: np.ndarray) -> tuple[LocalStructure, np.ndarray]:
         # The couplant film is smooth over the 6 mm beam (a per-ray random film would
         # scramble the phases the beam sums coherently).
         x, y = points_base[:, 0], points_base[:, 1]

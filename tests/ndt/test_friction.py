@@ -33,7 +33,8 @@ def test_relative_to_line() -> None:
 def test_friction_map_from_a_scan_sees_a_rough_patch() -> None:
     """A friction map μ(p) in the simulated cell shows up where it is (ground truth)."""
     from backend.control import ContactScanner, plan_from_dict
-    from sim.cell import build_cell, truth_raster_plan
+    from sim.cell import build_cell
+    from sim.truth_plan import truth_raster_plan
 
     probe = build_cell("cfrp_plate", 0)
     T_pb = np.linalg.inv(probe.T_base_part)

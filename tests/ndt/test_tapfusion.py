@@ -110,7 +110,10 @@ def _maps(values: np.ndarray) -> np.ndarray:
 
 def _masks() -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     panel, xy, _, _ = _panel_scan()
-    grid = lambda v: cscan_grid(xy, v, CELL, origin_m=[0, 0]).image > 0.5  # noqa: E731
+
+    def grid(v: np.ndarray) -> np.ndarray:
+        return cscan_grid(xy, v, CELL, origin_m=[0, 0]).image > 0.5
+
     defects = [grid(d.contains(xy).astype(float)) for d in panel.defects]
     near = ndimage.binary_dilation(np.any(defects, axis=0), iterations=2)  # 25 mm
     bays = grid((panel.structure_at(xy).stiffener == 0).astype(float))
@@ -118,7 +121,7 @@ def _masks() -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
 
 
 def _top(img: np.ndarray, fraction: float = 0.1) -> np.ndarray:
-    return img >= np.nanquantile(img, 1 - fraction)
+    return np.asarray(img >= np.nanquantile(img, 1 - fraction))
 
 
 def test_half_period_tap_metrics_on_the_hull_panel() -> None:

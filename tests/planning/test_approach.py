@@ -6,14 +6,10 @@ import fcl
 import numpy as np
 import pytest
 
-from backend.planning.approach import (
-    interpolate,
-    plan_approach,
-    sample_trajectory,
-    time_parameterize,
-)
-from backend.planning.collision import CollisionChecker, FclRobot, fcl_mesh
+from backend.planning import CollisionChecker, FclRobot, fcl_mesh
+from backend.planning.approach import plan_approach
 from backend.planning.geometry import frame_poses
+from backend.planning.motion import interpolate, sample_trajectory, time_parameterize
 from backend.robot import UR10E, load_tool_calibration
 from tests.planning.conftest import HullCase
 

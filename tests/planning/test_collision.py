@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from backend.core.transforms import invert_T, make_T, so3_exp
-from backend.planning.collision import CollisionChecker, FclRobot, fcl_mesh, segment_distance
+from backend.planning import CollisionChecker, FclRobot, fcl_mesh, segment_distance
 from backend.planning.raster import raster_path
 from backend.robot import ik_flange, load_tool_calibration
 from tests.planning.conftest import HullCase

@@ -5,13 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from backend.planning.chains import StartCandidate, choose_start, greedy_chains
 from backend.planning.collision import CollisionChecker
-from backend.planning.cspace import (
-    StartCandidate,
-    choose_start,
-    greedy_chains,
-    preplan,
-)
+from backend.planning.cspace import preplan
 from backend.planning.errors import PlanInputError
 from backend.planning.raster import raster_path
 from backend.robot import UR10E, RobotModel

@@ -530,8 +530,7 @@ def test_a_fixture_in_the_robots_way_is_avoided(hull_case: HullCase) -> None:
     approach) keeps the margin to the box, and the waypoints behind it are rejected."""
     import fcl
 
-    from backend.planning.collision import FclRobot
-    from backend.planning.plan import make_plan
+    from backend.planning import FclRobot, make_plan
 
     scene, cloud, cap = hull_case.scene, hull_case.cloud, hull_case.capture
     roi = Roi((roi_on_surface(scene, cloud, (-0.1, 0.5), (0.2, 0.5)),))

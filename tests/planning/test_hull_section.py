@@ -26,13 +26,9 @@ from backend.core.transforms import invert_T, so3_exp, transform_points  # noqa:
 from backend.perception.capture import Capture, load_capture  # noqa: E402
 from backend.perception.cloud import PixelCloud, cloud_from_capture, project_to_pixels  # noqa: E402
 from backend.perception.roi import Roi, polygon_mask, rectangle  # noqa: E402
-from backend.planning.collision import (  # noqa: E402
-    CollisionChecker,
-    FclRobot,
-    point_segment_distance,
-)
+from backend.planning import CollisionChecker, FclRobot, Plan, make_plan  # noqa: E402
 from backend.planning.freespace import FreeSpace  # noqa: E402
-from backend.planning.plan import Plan, make_plan  # noqa: E402
+from backend.planning.geometry import point_segment_distance  # noqa: E402
 from backend.planning.raster import raster_path  # noqa: E402
 from backend.robot import RobotModel, ik_flange  # noqa: E402
 from sim.scene import load_scene  # noqa: E402

@@ -13,8 +13,8 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from backend.cli.plan import register
+from backend.formats import PlanDocument
 from backend.perception.capture import Capture
-from backend.planning.document import PlanDocument
 from backend.planning.plan import make_plan
 from backend.robot import RobotModel
 from tests.perception.synthetic import distance_to_part, sigma_z
@@ -170,12 +170,3 @@ def test_cli_refuses_a_plan_below_the_minimum_coverage(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, [*args, "--min-coverage", "0.5"])
     assert res.exit_code == 0, res.output
     assert out.exists() and "rejected" in res.output and "collision" in res.output
-
-
-def test_plan_schema_in_docs_is_the_document_models() -> None:
-    from backend.planning.document import plan_schema
-
-    path = Path(__file__).resolve().parents[2] / "docs" / "plan.schema.json"
-    assert json.loads(path.read_text()) == plan_schema(), (
-        "docs/plan.schema.json is stale: regenerate it from backend.planning.document.plan_schema()"
-    )

@@ -174,7 +174,8 @@ def test_line_selection_decides_like_line_gap(hull_case: HullCase, perturb_m: fl
     from the points, not from the cloud)."""
     import dataclasses
 
-    from backend.planning.raster import _lines_from_region, line_gap
+    from backend.planning.line_set import line_gap
+    from backend.planning.raster_lines import _lines_from_region
 
     rng = np.random.default_rng(3)
     cloud = hull_case.cloud
@@ -200,7 +201,7 @@ def test_line_selection_decides_like_line_gap(hull_case: HullCase, perturb_m: fl
 def test_windowed_nearest_neighbour_is_exact(hull_case: HullCase) -> None:
     """The ray-window search finds each point's nearest neighbour on another line, as
     a k-d tree does, and the same overhang flag as the full rule, rows and columns."""
-    from backend.planning.raster import _lines_from_region
+    from backend.planning.raster_lines import _lines_from_region
 
     rng = np.random.default_rng(5)
     region = hull_case.roi.mask(1280, 720)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from backend.core.transforms import so3_exp
+from backend.ndt import colormap
 from backend.reconstruction import (
     ReconstructionError,
     ball_pivot_mesh,
@@ -15,6 +16,8 @@ from backend.reconstruction import (
     render_heatmap,
     surface_points,
 )
+from backend.reconstruction.heatmap import NO_DATA_RGB, colorize
+from backend.reconstruction.twin import UNSCANNED_RGB, colour_twin
 
 
 def test_surface_frame_round_trip_and_axes() -> None:
@@ -50,7 +53,7 @@ def test_twin_from_samples_of_a_cylinder() -> None:
     r = 1.2
     xs = np.arange(-0.1, 0.1, 0.0005)
     lines = np.arange(-0.08, 0.081, 0.02)
-    T = []
+    poses = []
     for y in lines:
         for x in xs:
             th = x / r
@@ -60,8 +63,8 @@ def test_twin_from_samples_of_a_cylinder() -> None:
             M = np.eye(4)
             M[:3, :3] = np.column_stack([x_tool, np.cross(z_tool, x_tool), z_tool])
             M[:3, 3] = p
-            T.append(M)
-    T = np.asarray(T)
+            poses.append(M)
+    T = np.asarray(poses)
     offs = np.array([[0.0, -0.04], [0.0346, 0.02], [-0.0346, 0.02]])
     lp = np.empty((len(T), 3, 3))
     for k, (dx, dy) in enumerate(offs):
@@ -72,7 +75,27 @@ def test_twin_from_samples_of_a_cylinder() -> None:
     mesh = ball_pivot_mesh(P, N)
     assert len(mesh.faces) > 500
     cyl = trimesh.creation.cylinder(radius=r, height=1.0, sections=2048)
-    cyl.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    T_axis = np.eye(4)
+    T_axis[:3, :3] = so3_exp(np.array([np.pi / 2, 0.0, 0.0]))  # cylinder axis z → y
+    cyl.apply_transform(T_axis)
     d = distance_to_mesh(mesh.vertices, cyl)
     assert np.sqrt(np.mean(d**2)) < 1e-4
     assert mesh.area > 0.8 * 0.2 * 0.2
+
+
+def test_png_and_twin_colours_are_the_shared_map() -> None:
+    """The C-scan PNGs (BGR) and the twin's vertex colours use backend.ndt.colormap."""
+    v = np.array([[0.0, 0.25, np.nan], [0.5, 0.75, 1.0]])
+    bgr = colorize(v, 0.0, 1.0)
+    np.testing.assert_array_equal(bgr[..., ::-1], colormap(v, 0.0, 1.0, nan_rgb=NO_DATA_RGB))
+
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.eye(3), [[0, 1, 2]], process=False)
+    layers = {"scanned": np.array([1.0, 1.0, 0.0]), "amplitude": np.array([0.0, np.nan, 1.0])}
+    colour_twin(mesh, layers, "amplitude")
+    assert isinstance(mesh.visual, trimesh.visual.ColorVisuals)
+    rgba = np.asarray(mesh.visual.vertex_colors)
+    np.testing.assert_array_equal(rgba[0, :3], colormap([0.0], 0.0, 1.0)[0])  # lo of [0, 0]
+    np.testing.assert_array_equal(rgba[1, :3], NO_DATA_RGB)
+    np.testing.assert_array_equal(rgba[2, :3], UNSCANNED_RGB)

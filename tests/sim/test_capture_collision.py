@@ -9,24 +9,19 @@ import fcl
 import numpy as np
 import pytest
 
-from backend.planning.collision import CollisionChecker, FclRobot
+from backend.planning import CollisionChecker, FclRobot
 from backend.planning.geometry import frame_poses
 from backend.robot import UR10E, fk, load_tool_calibration
-from sim.capture import (
-    ConfigurationCheck,
-    capture_station,
-    collision_environment,
+from sim.capture import capture_station, collision_environment
+from sim.capture_path import free_home, home_configuration, joint_path_to
+from sim.configuration_check import ConfigurationCheck, interpolate_joint_path, station_check
+from sim.scene import load_scene
+from sim.station_pose import (
     default_target,
     elbow_up,
-    free_home,
-    home_configuration,
-    interpolate_joint_path,
-    joint_path_to,
     reachable_camera_pose,
-    station_check,
     station_configuration,
 )
-from sim.scene import load_scene
 from sim.world import build_world
 
 SCENES = sorted(p.stem for p in (Path(__file__).parents[2] / "sim" / "scenes").glob("*.yaml"))
@@ -140,7 +135,7 @@ def test_prefilter_sees_a_body_inside_a_closed_obstacle() -> None:
     # FCL's mesh distance alone misses a body wholly inside a box; the pre-filter does not
     import trimesh
 
-    from backend.planning.collision import fcl_mesh
+    from backend.planning import fcl_mesh
 
     q = np.array([np.pi, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
     box = trimesh.creation.box(extents=[6.0, 6.0, 6.0])  # the whole arm inside, far from its faces

@@ -9,16 +9,11 @@ from backend.control import TriggeredProbe
 from backend.hardware import LaserArray, Robot, UltrasonicProbe
 from backend.ndt import front_wall
 from backend.robot import ik_tcp, nearest_solution
-from sim.cell import (
-    Q_REF,
-    CouplantModel,
-    Faults,
-    FaultyRobot,
-    SimCell,
-    build_cell,
-    reference_configuration,
-)
+from sim.cell import SimCell, build_cell, reference_configuration
+from sim.couplant import CouplantModel
+from sim.faults import Faults, FaultyRobot
 from sim.lasers import cast_lasers
+from sim.physics.press import Q_REF
 
 
 @pytest.fixture(scope="module")

@@ -93,6 +93,7 @@ def test_capture_round_trip_and_perception_loader(hull_capture, tmp_path) -> Non
     assert np.abs(back.depth_m[valid] - hull_capture.depth_m[valid]).max() <= 0.5e-4 + 1e-7
     np.testing.assert_allclose(back.T_base_camera, hull_capture.T_base_camera)
     np.testing.assert_allclose(back.joint_positions, hull_capture.joint_positions)
+    assert back.part_base is not None and hull_capture.part_base is not None
     np.testing.assert_allclose(back.part_base.vertices, hull_capture.part_base.vertices, atol=1e-6)
     assert [m.payload for m in back.markers_base] == [m.payload for m in hull_capture.markers_base]
     other = load_capture(tmp_path)
@@ -100,6 +101,7 @@ def test_capture_round_trip_and_perception_loader(hull_capture, tmp_path) -> Non
     # the path to the capture: written, read back by both readers, ending at the capture
     path = hull_capture.joint_path_to_capture
     assert path is not None and len(path) >= 2
+    assert other.joint_path_to_capture is not None
     np.testing.assert_array_equal(back.joint_path_to_capture, path)
     np.testing.assert_array_equal(other.joint_path_to_capture, path)
     np.testing.assert_array_equal(other.joint_path_to_capture[-1], other.joint_positions)
@@ -108,7 +110,7 @@ def test_capture_round_trip_and_perception_loader(hull_capture, tmp_path) -> Non
 def test_truth_agrees_with_the_image(hull_capture) -> None:  # type: ignore[no-untyped-def]
     c = hull_capture
     # The rendered depth equals the true mesh depth along the pixel rays (within noise).
-    import trimesh
+    import open3d as o3d
 
     K = c.K
     vs, us = np.mgrid[100:700:50, 100:1200:50]
@@ -117,9 +119,16 @@ def test_truth_agrees_with_the_image(hull_capture) -> None:  # type: ignore[no-u
     ).reshape(-1, 3)
     rays /= np.linalg.norm(rays, axis=1, keepdims=True)
     R, o = c.T_base_camera[:3, :3], c.T_base_camera[:3, 3]
-    locs, idx, _ = trimesh.ray.ray_triangle.RayMeshIntersector(c.part_base).intersects_location(
-        np.broadcast_to(o, rays.shape), rays @ R.T, multiple_hits=False
+    d = rays @ R.T
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor.from_numpy(np.ascontiguousarray(c.part_base.vertices, dtype=np.float32)),
+        o3d.core.Tensor.from_numpy(np.ascontiguousarray(c.part_base.faces, dtype=np.uint32)),
     )
+    cast = np.concatenate([np.broadcast_to(o, d.shape), d], axis=1).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor.from_numpy(cast))["t_hit"].numpy().astype(np.float64)
+    idx = np.flatnonzero(np.isfinite(t))
+    locs = o + t[idx, None] * d[idx]
     z_true = ((locs - o) @ R)[:, 2]
     z_img = c.depth_m[vs.ravel()[idx], us.ravel()[idx]]
     ok = z_img > 0

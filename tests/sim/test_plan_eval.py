@@ -15,15 +15,9 @@ import pytest
 from backend.core.transforms import make_T
 from backend.robot import UR10E, fk, ik_tcp, load_tool_calibration, nearest_solution
 from sim.plan_audit import RegionTruth, contact_poses, reachable_points
-from sim.plan_eval import (
-    V1_STANDOFF_M,
-    audit_plan,
-    coverage,
-    interpolate,
-    motions,
-    tcp_positions,
-    tool_line,
-)
+from sim.plan_eval import audit_plan, coverage
+from sim.plan_motions import V1_STANDOFF_M, interpolate, motions, tcp_positions, tool_line
+from tests.formats.support import complete_plan
 
 CAL = load_tool_calibration("cw_probe")
 Q0 = np.array([0.3, -1.7, 1.9, -1.8, -1.57, 0.2])
@@ -87,7 +81,7 @@ def make_doc(version: int = 2, *, gap: float = 0.2, approach: bool = True) -> di
         s = standoff_config(q[0], 0.05)
         path = [CAPTURE, s] if version >= 2 else [CAPTURE, s, q[0]]
         doc["approach"] = {"path": [p.tolist() for p in path], "standoff_m": 0.05}
-    return doc
+    return complete_plan(doc) if version >= 2 else doc
 
 
 def truth_along(doc: dict[str, Any], offsets: np.ndarray, reach: np.ndarray) -> RegionTruth:
@@ -196,6 +190,7 @@ def test_audit_finds_out_of_range_and_inconsistent_motions() -> None:
     doc = make_doc(2)
     doc["approach"]["path"][0] = (CAPTURE + np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.5]).tolist()
     doc["transfers"][0]["path"].insert(1, (Q0 + np.r_[0, 0, 0, 0, 0, 7.0]).tolist())
+    doc["transfers"][0]["times"].append(doc["transfers"][0]["times"][-1] + 1.0)
     a = audit_plan(doc, truth_along(doc, np.zeros(19), np.ones(19, bool)), IntervalChecker())
     assert a.out_of_range == 1
     assert a.inconsistent["approach_start"] == 1
@@ -279,17 +274,15 @@ def test_a_configuration_pushed_into_an_obstacle_is_a_raster_collision(hull_trut
     T = np.repeat(tool_pose(q[0])[None], 3, axis=0)  # the same orientation along the line
     T[:, :3, 3] = p
     q = np.stack([nearest_solution(ik_tcp(Tk).q[0], q[0]) for Tk in T])
-    doc = {
-        "version": 2,
-        "options": {"margin_m": 0.01, "standoff_m": 0.05},
-        "meta": {"capture_joint_positions": q[0].tolist()},
-        "waypoints": [{"segment": 0} for _ in range(3)],
-        "tool_poses": T.tolist(),
-        "joint_path": q.tolist(),
-        "transfers": [],
-        "approach": None,
-        "timings_ms": {"total": 1.0},
-    }
+    doc = complete_plan(
+        {
+            "options": {"margin_m": 0.01, "standoff_m": 0.05},
+            "meta": {"capture_joint_positions": q[0].tolist()},
+            "tool_poses": T.tolist(),
+            "joint_path": q.tolist(),
+            "timings_ms": {"total": 1.0},
+        }
+    )
     reach = np.ones(3, dtype=bool)
     tr = RegionTruth(p, n, np.zeros((3, 2), np.int64), 4, np.zeros(3, bool), reach, q, 0.01, 48)
     a = audit_plan(doc, tr, checker)

@@ -14,10 +14,10 @@ from backend.perception.roi import polygon_mask
 from backend.robot import UR10E, fk, ik_tcp, load_tool_calibration
 from sim.capture import capture_station
 from sim.errors import SimError
+from sim.part_draw import KINDS
 from sim.plan_audit import contact_poses
 from sim.region_draw import MIN_PART_SHARE, NEAR_WHOLE_IMAGE, draw_region, visible_part_mask
 from sim.scene_draw import (
-    KINDS,
     PART_CLEARANCE_M,
     PEDESTAL_CLEARANCE_M,
     PEDESTAL_RADIUS_M,

@@ -8,13 +8,14 @@ import pytest
 import trimesh
 
 from backend.core.transforms import invert_T, so3_exp
-from backend.planning.collision import FclRobot, fcl_mesh
+from backend.planning import FclRobot, fcl_mesh
 from backend.planning.geometry import frame_poses, point_primitive_distance
 from backend.robot import ik_flange, load_tool_calibration
 from sim.capture import collision_environment
 from sim.errors import SimError
 from sim.scene import ObstacleModel, Pose, load_scene
-from sim.truth import TruthChecker, clip_outside_ball, closest_point_on_triangles
+from sim.triangles import clip_outside_ball, closest_point_on_triangles
+from sim.truth import TruthChecker
 from sim.world import World, build_world
 
 

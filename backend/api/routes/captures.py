@@ -58,9 +58,7 @@ def upload_capture(
     row = save_capture_files(
         session,
         services.store,
-        rgb_png=files["rgb.png"],
-        depth_png=files["depth.png"],
-        camera_json=files["camera.json"],
+        files,
         source="upload",
         part_id=part_id,
         session_id=session_id,

@@ -92,7 +92,8 @@ def cancel_job(job_id: str, session: SessionDep, services: ServicesDep) -> JobPu
 def _snapshot(services: Services, job_id: str) -> Event:
     with services.session_factory() as session:
         event: Event = state_event(service.get_job(session, job_id=job_id))
-    return json.loads(json.dumps(event, default=str))
+    plain: Event = json.loads(json.dumps(event, default=str))
+    return plain
 
 
 async def job_event_stream(services: Services, job_id: str) -> AsyncIterator[Event]:

@@ -10,12 +10,13 @@ from typing import Any, TypeVar
 import numpy as np
 import sqlalchemy as sa
 from numpy.typing import ArrayLike
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from ..errors import InvalidRecordError, RecordConflictError, RecordNotFoundError
 from ..models import Artifact, Base, InspectionSession, Job, Station
 
 ModelT = TypeVar("ModelT", bound=Base)
+SelectT = TypeVar("SelectT", bound="sa.Select[Any]")
 
 MAX_PAGE = 1000
 """Largest ``limit`` a list function accepts."""
@@ -46,6 +47,20 @@ def page(
     count = session.scalar(sa.select(sa.func.count()).select_from(stmt.order_by(None).subquery()))
     items = list(session.scalars(stmt.offset(offset).limit(limit)))
     return items, int(count or 0)
+
+
+def where_given(stmt: SelectT, *filters: tuple[InstrumentedAttribute[Any], object]) -> SelectT:
+    """``stmt`` narrowed to ``column == value`` for each filter whose value is not ``None``.
+
+    Args:
+        stmt: A select statement.
+        filters: ``(column, value)`` pairs, e.g. ``(Scan.part_id, part_id)``; a ``None``
+            value leaves its column unfiltered.
+    """
+    for column, value in filters:
+        if value is not None:
+            stmt = stmt.where(column == value)
+    return stmt
 
 
 def like_pattern(text: str) -> str:
@@ -198,10 +213,16 @@ def resolve_owners(
     return session_id, part_id
 
 
-def insert(session: Session, row: ModelT, *, created_at: datetime | None = None) -> ModelT:
-    """Add ``row`` (with an explicit creation time, if given) and flush it."""
-    if created_at is not None:
-        row.created_at = created_at  # type: ignore[attr-defined]
+def insert(session: Session, row: ModelT, **times: datetime | None) -> ModelT:
+    """Add ``row`` and flush it.
+
+    Args:
+        times: Explicit values of time columns (``created_at=...``, ``captured_at=...``);
+            ``None`` keeps the column's default (now).
+    """
+    for column, value in times.items():
+        if value is not None:
+            setattr(row, column, value)
     session.add(row)
     session.flush()
     return row

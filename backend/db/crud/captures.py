@@ -15,11 +15,13 @@ from ..models import Capture, CaptureSource, Part
 from ._common import (
     float_list,
     get_or_raise,
+    insert,
     intrinsics_json,
     page,
     pose_json,
     require_artifacts,
     resolve_owners,
+    where_given,
 )
 
 
@@ -90,11 +92,7 @@ def create_capture(
         source=source,
         scene=scene,
     )
-    if captured_at is not None:
-        row.captured_at = captured_at
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row, captured_at=captured_at)
 
 
 def get_capture(session: Session, *, capture_id: str) -> Capture:
@@ -112,12 +110,10 @@ def list_captures(
     limit: int = 100,
 ) -> tuple[list[Capture], int]:
     """Captures, newest first, filtered by any of session, station and part."""
-    stmt = sa.select(Capture)
-    if session_id is not None:
-        stmt = stmt.where(Capture.session_id == session_id)
-    if station_id is not None:
-        stmt = stmt.where(Capture.station_id == station_id)
-    if part_id is not None:
-        stmt = stmt.where(Capture.part_id == part_id)
-    stmt = stmt.order_by(Capture.captured_at.desc(), Capture.id)
+    stmt = where_given(
+        sa.select(Capture),
+        (Capture.session_id, session_id),
+        (Capture.station_id, station_id),
+        (Capture.part_id, part_id),
+    ).order_by(Capture.captured_at.desc(), Capture.id)
     return page(session, stmt, offset=offset, limit=limit)

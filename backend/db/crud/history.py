@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from datetime import datetime
+from operator import attrgetter
 from typing import Any, Literal, get_args
 
 import sqlalchemy as sa
@@ -40,104 +42,74 @@ class HistoryEntry:
     detail: dict[str, Any] = field(default_factory=dict)
 
 
-def _session_entry(r: InspectionSession) -> HistoryEntry:
-    who = f" by {r.operator}" if r.operator else ""
-    return HistoryEntry(
-        "session",
-        r.id,
-        r.started_at,
-        r.id,
-        f"inspection session{who}",
-        {"operator": r.operator, "notes": r.notes, "finished_at": r.finished_at},
-    )
+@dataclass(frozen=True)
+class _Source:
+    """How rows of one model become history entries.
+
+    Attributes:
+        model: The table.
+        title: One-line description of a row.
+        detail: Attribute names copied into ``HistoryEntry.detail`` (enums as their value).
+        at: When a row's event happened; its creation time unless given.
+    """
+
+    model: type[Base]
+    title: Callable[[Any], str]
+    detail: tuple[str, ...]
+    at: Callable[[Any], datetime] = attrgetter("created_at")
 
 
-def _capture_entry(r: Capture) -> HistoryEntry:
-    return HistoryEntry(
-        "capture",
-        r.id,
-        r.captured_at,
-        r.session_id,
-        f"RGB-D capture ({r.source.value})",
-        {"rgb_digest": r.rgb_digest, "depth_digest": r.depth_digest, "station_id": r.station_id},
-    )
-
-
-def _plan_entry(r: Plan) -> HistoryEntry:
-    return HistoryEntry(
-        "plan",
-        r.id,
-        r.created_at,
-        r.session_id,
-        f"scan plan, {r.n_waypoints} waypoints",
-        {
-            "capture_id": r.capture_id,
-            "plan_digest": r.plan_digest,
-            "path_length_m": r.path_length_m,
-        },
-    )
-
-
-def _scan_entry(r: Scan) -> HistoryEntry:
-    return HistoryEntry(
-        "scan",
-        r.id,
-        r.started_at or r.created_at,
-        r.session_id,
-        f"scan {r.state.value}",
-        {"plan_id": r.plan_id, "state": r.state.value, "summary": r.summary},
-    )
-
-
-def _cscan_entry(r: CScan) -> HistoryEntry:
-    return HistoryEntry(
-        "cscan",
-        r.id,
-        r.created_at,
-        r.session_id,
-        f"{r.kind.value} C-scan",
-        {"scan_id": r.scan_id, "kind": r.kind.value, "image_digest": r.image_digest},
-    )
-
-
-def _stitch_entry(r: StitchResult) -> HistoryEntry:
-    return HistoryEntry(
-        "stitch",
-        r.id,
-        r.created_at,
-        r.session_id,
-        "stations stitched",
-        {"artifact_digest": r.artifact_digest, "summary": r.summary},
-    )
-
-
-def _twin_entry(r: Twin) -> HistoryEntry:
-    scope = "scan" if r.scan_id else "session"
-    return HistoryEntry(
-        "twin",
-        r.id,
-        r.created_at,
-        r.session_id,
-        f"digital twin of the {scope}",
-        {
-            "scan_id": r.scan_id,
-            "job_id": r.job_id,
-            "ply_digest": r.ply_digest,
-            "glb_digest": r.glb_digest,
-            "metrics": r.metrics,
-        },
-    )
-
-
-_SOURCES: dict[HistoryKind, tuple[type[Base], Callable[[Any], HistoryEntry]]] = {
-    "session": (InspectionSession, _session_entry),
-    "capture": (Capture, _capture_entry),
-    "plan": (Plan, _plan_entry),
-    "scan": (Scan, _scan_entry),
-    "cscan": (CScan, _cscan_entry),
-    "stitch": (StitchResult, _stitch_entry),
-    "twin": (Twin, _twin_entry),
+_SOURCES: dict[HistoryKind, _Source] = {
+    "session": _Source(
+        InspectionSession,
+        lambda r: f"inspection session{f' by {r.operator}' if r.operator else ''}",
+        ("operator", "notes", "finished_at"),
+        at=attrgetter("started_at"),
+    ),
+    "capture": _Source(
+        Capture,
+        lambda r: f"RGB-D capture ({r.source.value})",
+        ("rgb_digest", "depth_digest", "station_id"),
+        at=attrgetter("captured_at"),
+    ),
+    "plan": _Source(
+        Plan,
+        lambda r: f"scan plan, {r.n_waypoints} waypoints",
+        ("capture_id", "plan_digest", "path_length_m"),
+    ),
+    "scan": _Source(
+        Scan,
+        lambda r: f"scan {r.state.value}",
+        ("plan_id", "state", "summary"),
+        at=lambda r: r.started_at or r.created_at,
+    ),
+    "cscan": _Source(
+        CScan, lambda r: f"{r.kind.value} C-scan", ("scan_id", "kind", "image_digest")
+    ),
+    "stitch": _Source(StitchResult, lambda r: "stations stitched", ("artifact_digest", "summary")),
+    "twin": _Source(
+        Twin,
+        lambda r: f"digital twin of the {'scan' if r.scan_id else 'session'}",
+        ("scan_id", "job_id", "ply_digest", "glb_digest", "metrics"),
+    ),
 }
+
+
+def _entry(kind: HistoryKind, row: Any) -> HistoryEntry:
+    source = _SOURCES[kind]
+    detail = {}
+    for name in source.detail:
+        value = getattr(row, name)
+        detail[name] = value.value if isinstance(value, enum.Enum) else value
+    return HistoryEntry(
+        kind=kind,
+        id=row.id,
+        at=source.at(row),
+        # a session is its own session; every other row points at one
+        session_id=row.id if isinstance(row, InspectionSession) else row.session_id,
+        title=source.title(row),
+        detail=detail,
+    )
 
 
 def part_history(
@@ -166,10 +138,10 @@ def part_history(
         )
     entries: list[HistoryEntry] = []
     for kind in wanted:
-        model, to_entry = _SOURCES[kind]
+        model = _SOURCES[kind].model
         column = model.__table__.c.part_id
         entries.extend(
-            to_entry(r) for r in session.scalars(sa.select(model).where(column == part_id))
+            _entry(kind, r) for r in session.scalars(sa.select(model).where(column == part_id))
         )
     rank = {k: i for i, k in enumerate(HISTORY_KINDS)}
     entries.sort(key=lambda e: (e.at, rank[e.kind], e.id))

@@ -8,6 +8,8 @@ import sqlalchemy as sa
 from numpy.typing import ArrayLike
 from sqlalchemy.orm import Session
 
+from backend.core.clock import utcnow
+
 from ..errors import InvalidRecordError, RecordConflictError
 from ..models import (
     Capture,
@@ -19,9 +21,8 @@ from ..models import (
     Station,
     StitchResult,
     Twin,
-    utcnow,
 )
-from ._common import get_or_raise, page, pose_json
+from ._common import get_or_raise, insert, page, pose_json, where_given
 
 
 def create_session(
@@ -40,11 +41,7 @@ def create_session(
     if part_id is not None:
         get_or_raise(session, Part, part_id, what="part")
     row = InspectionSession(part_id=part_id, operator=operator, notes=notes)
-    if started_at is not None:
-        row.started_at = started_at
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row, started_at=started_at)
 
 
 def get_session(session: Session, *, session_id: str) -> InspectionSession:
@@ -56,9 +53,7 @@ def list_sessions(
     session: Session, *, part_id: str | None = None, offset: int = 0, limit: int = 100
 ) -> tuple[list[InspectionSession], int]:
     """Sessions, newest first, optionally of one part; returns ``(items, count)``."""
-    stmt = sa.select(InspectionSession)
-    if part_id is not None:
-        stmt = stmt.where(InspectionSession.part_id == part_id)
+    stmt = where_given(sa.select(InspectionSession), (InspectionSession.part_id, part_id))
     stmt = stmt.order_by(InspectionSession.started_at.desc(), InspectionSession.id)
     return page(session, stmt, offset=offset, limit=limit)
 
@@ -160,9 +155,7 @@ def create_station(
         scene=scene,
         sim_station=sim_station,
     )
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row)
 
 
 def get_station(session: Session, *, station_id: str) -> Station:

@@ -9,6 +9,8 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from backend.core.clock import utcnow
+
 from ..errors import InvalidRecordError, RecordConflictError
 from ..models import (
     Capture,
@@ -20,7 +22,6 @@ from ..models import (
     ScanState,
     StitchResult,
     Twin,
-    utcnow,
 )
 from ._common import (
     get_or_raise,
@@ -30,6 +31,7 @@ from ._common import (
     require_job,
     resolve_owners,
     same_or_conflict,
+    where_given,
 )
 
 # -- plans ------------------------------------------------------------------------------
@@ -142,9 +144,7 @@ def create_scan(
         summary=dict(summary or {}),
         started_at=started_at or (utcnow() if st is not ScanState.pending else None),
     )
-    session.add(row)
-    session.flush()
-    return row
+    return insert(session, row)
 
 
 def get_scan(session: Session, *, scan_id: str) -> Scan:
@@ -206,14 +206,12 @@ def list_scans(
     limit: int = 100,
 ) -> tuple[list[Scan], int]:
     """Scans, newest first, filtered by any of session, part and plan."""
-    stmt = sa.select(Scan)
-    if session_id is not None:
-        stmt = stmt.where(Scan.session_id == session_id)
-    if part_id is not None:
-        stmt = stmt.where(Scan.part_id == part_id)
-    if plan_id is not None:
-        stmt = stmt.where(Scan.plan_id == plan_id)
-    stmt = stmt.order_by(Scan.created_at.desc(), Scan.id)
+    stmt = where_given(
+        sa.select(Scan),
+        (Scan.session_id, session_id),
+        (Scan.part_id, part_id),
+        (Scan.plan_id, plan_id),
+    ).order_by(Scan.created_at.desc(), Scan.id)
     return page(session, stmt, offset=offset, limit=limit)
 
 
@@ -368,10 +366,7 @@ def list_twins(
     limit: int = 100,
 ) -> tuple[list[Twin], int]:
     """Twins, newest first, filtered by part and/or session."""
-    stmt = sa.select(Twin)
-    if part_id is not None:
-        stmt = stmt.where(Twin.part_id == part_id)
-    if session_id is not None:
-        stmt = stmt.where(Twin.session_id == session_id)
-    stmt = stmt.order_by(Twin.created_at.desc(), Twin.id)
+    stmt = where_given(
+        sa.select(Twin), (Twin.part_id, part_id), (Twin.session_id, session_id)
+    ).order_by(Twin.created_at.desc(), Twin.id)
     return page(session, stmt, offset=offset, limit=limit)

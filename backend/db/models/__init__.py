@@ -3,7 +3,6 @@
 from .artifact import Artifact as Artifact
 from .base import Base as Base
 from .base import new_id as new_id
-from .base import utcnow as utcnow
 from .capture import Capture as Capture
 from .capture import CaptureSource as CaptureSource
 from .cscan import CScan as CScan

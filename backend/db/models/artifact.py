@@ -7,7 +7,9 @@ from datetime import datetime
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, mapped_column
 
-from .base import DIGEST_LENGTH, Base, utcnow
+from backend.core.clock import utcnow
+
+from .base import DIGEST_LENGTH, Base
 
 
 class Artifact(Base):

@@ -8,7 +8,9 @@ from typing import TYPE_CHECKING, Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from .base import Base, new_id, utcnow
+from backend.core.clock import utcnow
+
+from .base import Base, new_id
 
 if TYPE_CHECKING:
     from .part import Part

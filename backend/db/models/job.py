@@ -9,7 +9,9 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, mapped_column
 
-from .base import Base, new_id, utcnow
+from backend.core.clock import utcnow
+
+from .base import Base, new_id
 
 
 class JobState(enum.StrEnum):

@@ -8,8 +8,10 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, mapped_column
 
+from backend.core.clock import utcnow
+
 from .artifact import digest_fk
-from .base import DIGEST_LENGTH, Base, new_id, utcnow
+from .base import DIGEST_LENGTH, Base, new_id
 
 
 class Plan(Base):

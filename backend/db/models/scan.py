@@ -9,8 +9,10 @@ from typing import TYPE_CHECKING, Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
+from backend.core.clock import utcnow
+
 from .artifact import digest_fk
-from .base import DIGEST_LENGTH, Base, new_id, utcnow
+from .base import DIGEST_LENGTH, Base, new_id
 
 if TYPE_CHECKING:
     from .cscan import CScan

@@ -1,0 +1,20 @@
+"""Document models of the files hullscan reads and writes, one per format.
+
+``plan.json`` (:class:`PlanDocument`, version 2, and :class:`WaypointPlanDocument`,
+version 1), ``roi.json`` (:class:`RoiDocument`) and a capture's ``camera.json``
+(:class:`CameraDocument`). Every writer and reader goes through these models; they import
+no algorithm. ``python -m backend.formats`` writes their JSON Schemas into ``docs/schemas/``.
+"""
+
+from ._document import Document as Document
+from ._document import first_error as first_error
+from .camera import CameraDocument as CameraDocument
+from .plan import PLAN_FORMAT as PLAN_FORMAT
+from .plan import PLAN_VERSION as PLAN_VERSION
+from .plan import WAYPOINT_PLAN_FORMAT as WAYPOINT_PLAN_FORMAT
+from .plan import PlanDocument as PlanDocument
+from .plan import WaypointPlanDocument as WaypointPlanDocument
+from .plan import is_plan_v2 as is_plan_v2
+from .roi import RoiDocument as RoiDocument
+from .schemas import SCHEMAS as SCHEMAS
+from .schemas import write_schemas as write_schemas
