@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from backend.db import crud
 from backend.db.models.capture import Capture as CaptureRow
+from backend.perception import decode_markers
 from backend.perception.capture import Capture, parse_capture
 from backend.storage import ArtifactStore
 
@@ -60,12 +61,26 @@ def save_capture_files(
 
     Everything is validated before anything is written; the row and its artifact rows are
     flushed in the caller's transaction (so a later failure rolls them back together).
+    The QR codes in the colour image are read and kept with the row; when no part,
+    session or station is given and the codes belong to exactly one registered part, the
+    capture is attached to that part (:func:`attach_by_markers`).
 
     Raises:
         CaptureError: A file is malformed (names the file or key).
         RecordNotFoundError: ``part_id``/``session_id``/``station_id`` does not exist.
     """
     capture = parse_capture_files(files)
+    markers = [
+        {
+            "payload": m.payload,
+            "corners_px": np.round(m.corners_px, 3).tolist(),
+            "decoder": m.decoder,
+            "refined": m.refined,
+        }
+        for m in decode_markers(capture.rgb)
+    ]
+    if part_id is None and session_id is None and station_id is None:
+        part_id = attach_by_markers(session, [m["payload"] for m in markers])
     digests = {}
     for name, media in CAPTURE_MEDIA_TYPES.items():
         info = store.put_bytes(files[name])
@@ -95,7 +110,15 @@ def save_capture_files(
         T_base_flange=capture.T_base_flange,
         joint_positions=None if capture.joint_positions is None else capture.joint_positions,
         scene=meta.get("scene") if isinstance(meta.get("scene"), str) else None,
+        markers=markers,
     )
+
+
+def attach_by_markers(session: Session, payloads: list[str]) -> str | None:
+    """The part a capture showing these QR payloads belongs to: the one registered part
+    that carries any of them, or None (no registered code, or codes of several parts)."""
+    parts = set(crud.part_ids_by_payload(session, payloads=payloads).values())
+    return parts.pop() if len(parts) == 1 else None
 
 
 def capture_files(session: Session, store: ArtifactStore, *, capture_id: str) -> dict[str, bytes]:

@@ -19,6 +19,8 @@ from .locate import cluster_points as cluster_points
 from .locate import locate_large as locate_large
 from .locate import locate_small as locate_small
 from .locate import ssim_change_mask as ssim_change_mask
+from .markers import DecodedMarker as DecodedMarker
+from .markers import decode_markers as decode_markers
 from .roi import Roi as Roi
 from .roi import load_roi as load_roi
 from .roi import parse_roi as parse_roi

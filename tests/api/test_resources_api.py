@@ -164,3 +164,46 @@ def test_artifact_upload_idempotent(client: TestClient) -> None:
     b = client.post("/api/v1/artifacts", files={"file": ("a.bin", b"hello")}).json()
     assert a["digest"] == b["digest"] == hashlib.sha256(b"hello").hexdigest()
     assert _count(client, "artifacts") == 1
+
+
+def _capture_showing(*payloads: str) -> dict[str, tuple[str, bytes, str]]:
+    """A 480 × 240 capture whose colour image shows a QR code per payload, side by side."""
+    import cv2
+    import numpy as np
+
+    w, h = 480, 240
+    rgb = np.full((h, w, 3), 200, dtype=np.uint8)
+    for i, payload in enumerate(payloads):
+        code = cv2.QRCodeEncoder.create().encode(payload)
+        code = cv2.resize(code, None, fx=5, fy=5, interpolation=cv2.INTER_NEAREST)
+        y0, x0 = 20, 20 + i * 230
+        rgb[y0 : y0 + code.shape[0], x0 : x0 + code.shape[1]] = code[..., None]
+    f = make_capture_files(w, h)
+    ok, png = cv2.imencode(".png", rgb[..., ::-1])
+    assert ok
+    return _files(rgb=png.tobytes(), depth=f["depth_png"], camera=f["camera_json"])
+
+
+def test_capture_showing_a_registered_code_is_attached_to_its_part(client: TestClient) -> None:
+    a = client.post("/api/v1/parts", json={"name": "a", "markers": [{"payload": "HULL-A/1"}]})
+    b = client.post("/api/v1/parts", json={"name": "b", "markers": [{"payload": "HULL-B/1"}]})
+    part_a, part_b = a.json()["id"], b.json()["id"]
+    r = client.post("/api/v1/captures", files=_capture_showing("HULL-A/1", "UNREGISTERED"))
+    assert r.status_code == 201, r.text
+    cap = r.json()
+    assert cap["part_id"] == part_a
+    assert sorted(m["payload"] for m in cap["markers"]) == ["HULL-A/1", "UNREGISTERED"]
+    x0 = min(p[0] for p in cap["markers"][0]["corners_px"])
+    # the module grid's left edge: the 2-module quiet zone (10 px) into the code's image,
+    # at the edge of pixel 30 (its centre is at 30)
+    assert abs(x0 - 29.5) < 0.2, x0
+    hist = client.get("/api/v1/parts/by-qr/history", params={"payload": "HULL-A/1"}).json()
+    assert [e["id"] for e in hist["data"]] == [cap["id"]]
+    # codes of two parts: attached to neither, the codes still listed
+    both = client.post("/api/v1/captures", files=_capture_showing("HULL-A/1", "HULL-B/1")).json()
+    assert both["part_id"] is None and len(both["markers"]) == 2
+    # a part given by the operator stands
+    given = client.post(
+        "/api/v1/captures", files=_capture_showing("HULL-A/1"), data={"part_id": part_b}
+    ).json()
+    assert given["part_id"] == part_b

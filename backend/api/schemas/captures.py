@@ -8,6 +8,18 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 
+class MarkerDetectionPublic(BaseModel):
+    """A QR code read from the capture's colour image."""
+
+    payload: str
+    corners_px: list[list[float]] = Field(
+        description="(u, v) [px] of the module grid's top-left, top-right, bottom-right and "
+        "bottom-left corners."
+    )
+    decoder: str = Field(description='"opencv" or "zxing".')
+    refined: bool = Field(description="Corners fitted to the image's edges (sub-pixel).")
+
+
 class CapturePublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: str
@@ -23,6 +35,11 @@ class CapturePublic(BaseModel):
     T_base_camera: list[Any] | None
     T_base_flange: list[Any] | None
     joint_positions: list[float] | None
+    markers: list[MarkerDetectionPublic] = Field(
+        default_factory=list,
+        description="QR codes read from the colour image; a capture uploaded without a part "
+        "is attached to the one registered part whose code it shows.",
+    )
     captured_at: datetime
 
 

@@ -33,6 +33,7 @@ from .parts import get_marker_by_payload as get_marker_by_payload
 from .parts import get_part as get_part
 from .parts import get_part_by_payload as get_part_by_payload
 from .parts import list_parts as list_parts
+from .parts import part_ids_by_payload as part_ids_by_payload
 from .results import create_cscan as create_cscan
 from .results import create_plan as create_plan
 from .results import create_scan as create_scan

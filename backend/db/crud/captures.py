@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime
 from typing import Any
 
@@ -40,6 +40,7 @@ def create_capture(
     T_base_flange: ArrayLike | None = None,
     joint_positions: Iterable[float] | None = None,
     scene: str | None = None,
+    markers: Sequence[Mapping[str, Any]] = (),
     captured_at: datetime | None = None,
 ) -> Capture:
     """Record one RGB-D shot whose images are already registered artifacts.
@@ -55,6 +56,7 @@ def create_capture(
         T_base_flange: Flange pose in the base frame at capture time, (4, 4) [m].
         joint_positions: Joint angles in [rad], shape (n_joints,).
         scene: Simulator scene name.
+        markers: QR codes read from the colour image (see ``Capture.markers``).
 
     Raises:
         RecordNotFoundError: A referenced row or artifact does not exist.
@@ -91,6 +93,7 @@ def create_capture(
         joint_positions=float_list(joint_positions, field="joint_positions"),
         source=source,
         scene=scene,
+        markers=[dict(m) for m in markers],
     )
     return insert(session, row, captured_at=captured_at)
 

@@ -71,6 +71,17 @@ def get_part_by_payload(session: Session, *, payload: str) -> Part:
     return part
 
 
+def part_ids_by_payload(session: Session, *, payloads: Iterable[str]) -> dict[str, str]:
+    """``{payload: part id}`` for the given QR payloads that a registered marker carries."""
+    wanted = sorted(set(payloads))
+    if not wanted:
+        return {}
+    rows = session.execute(
+        sa.select(QrMarker.payload, QrMarker.part_id).where(QrMarker.payload.in_(wanted))
+    )
+    return {payload: part_id for payload, part_id in rows}
+
+
 def get_marker_by_payload(session: Session, *, payload: str) -> QrMarker:
     """The marker with QR ``payload``; raises ``RecordNotFoundError``."""
     marker = session.scalar(sa.select(QrMarker).where(QrMarker.payload == payload))

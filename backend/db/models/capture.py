@@ -33,6 +33,9 @@ class Capture(Base):
         T_base_flange: Flange in the robot base frame at capture time, 4×4 nested lists [m].
         joint_positions: Robot joint angles at capture time in [rad], shape (6,).
         scene: The simulator scene name when ``source == "simulator"``.
+        markers: The QR codes read from the colour image, each ``{"payload",
+            "corners_px": [[u, v] × 4] (TL, TR, BR, BL of the module grid), "decoder",
+            "refined"}`` (``backend.perception.decode_markers``).
     """
 
     __tablename__ = "captures"
@@ -60,5 +63,8 @@ class Capture(Base):
         sa.Enum(CaptureSource, name="capture_source", native_enum=False, length=16)
     )
     scene: Mapped[str | None] = mapped_column(sa.String(128))
+    markers: Mapped[list[dict[str, Any]]] = mapped_column(
+        sa.JSON, default=list, server_default=sa.text("'[]'")
+    )
     captured_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
