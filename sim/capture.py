@@ -18,9 +18,11 @@ from typing import Any
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from backend.core.arrays import F64
 from backend.core.transforms import invert_T, transform_points
+from backend.formats import CameraDocument, first_error
 
 from .camera import capture_frame, spec_from_scene
 from .errors import SimError
@@ -162,7 +164,10 @@ def write_capture(capture: Capture, out_dir: str | Path) -> Path:
     }
     if capture.joint_path_to_capture is not None:
         meta["joint_path_to_capture"] = np.asarray(capture.joint_path_to_capture).tolist()
-    (out / "camera.json").write_text(json.dumps(meta, indent=2))
+    camera = CameraDocument.model_validate(meta)  # the document every reader validates
+    (out / "camera.json").write_text(
+        json.dumps(camera.model_dump(mode="json", exclude_none=True), indent=2)
+    )
     if capture.part_base is not None:
         capture.part_base.export(out / "truth" / "part_base.ply")
     markers = [
@@ -181,11 +186,20 @@ def read_capture(in_dir: str | Path) -> Capture:
 
     d = Path(in_dir)
     try:
-        meta = json.loads((d / "camera.json").read_text())
+        camera = CameraDocument.model_validate_json((d / "camera.json").read_bytes())
         bgr = cv2.imread(str(d / "rgb.png"), cv2.IMREAD_COLOR)
         depth = cv2.imread(str(d / "depth.png"), cv2.IMREAD_UNCHANGED)
-    except (OSError, json.JSONDecodeError) as exc:
+    except OSError as exc:
         raise SimError(f"cannot read capture in {str(d)!r}: {exc}", field="capture") from None
+    except ValidationError as exc:
+        where, msg = first_error(exc)
+        raise SimError(f"{str(d)!r}: camera.json.{where}: {msg}", field="capture") from None
+    if camera.T_base_flange is None or camera.joint_positions is None:
+        raise SimError(
+            f"{str(d)!r}: a simulated capture's camera.json names T_base_flange and "
+            "joint_positions",
+            field="capture",
+        )
     if bgr is None or depth is None or depth.dtype != np.uint16:
         raise SimError(f"{str(d)!r} needs an RGB rgb.png and a uint16 depth.png", field="capture")
     part = None
@@ -198,18 +212,18 @@ def read_capture(in_dir: str | Path) -> Capture:
             MarkerTruth(m["payload"], np.asarray(m["corners_base"], dtype=np.float64))
             for m in mj["markers"]
         )
-    scale = float(meta["depth_scale"])
-    path = meta.get("joint_path_to_capture")
+    scale = float(camera.depth_scale)
+    path = camera.joint_path_to_capture
     return Capture(
         rgb=np.ascontiguousarray(bgr[:, :, ::-1]),
         depth_m=(depth.astype(np.float64) * scale).astype(np.float32),
-        K=np.asarray(meta["K"], dtype=np.float64),
+        K=np.asarray(camera.K, dtype=np.float64),
         depth_scale=scale,
-        T_base_camera=np.asarray(meta["T_base_camera"], dtype=np.float64),
-        T_base_flange=np.asarray(meta["T_base_flange"], dtype=np.float64),
-        joint_positions=np.asarray(meta["joint_positions"], dtype=np.float64),
-        scene=str(meta.get("scene", "")),
-        station=int(meta.get("station", 0)),
+        T_base_camera=np.asarray(camera.T_base_camera, dtype=np.float64),
+        T_base_flange=np.asarray(camera.T_base_flange, dtype=np.float64),
+        joint_positions=np.asarray(camera.joint_positions, dtype=np.float64),
+        scene=camera.scene or "",
+        station=camera.station or 0,
         part_base=part,
         markers_base=markers,
         joint_path_to_capture=None if path is None else np.asarray(path, dtype=np.float64),
