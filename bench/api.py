@@ -80,7 +80,7 @@ def _fire(base: str, n: int, clients: int, method: str, path: str, body: Any) ->
 
 
 def _bench_db(name: str, url: str, n: int, clients: int, data_dir: Path) -> dict[str, Any]:
-    from backend.db.migrate import upgrade
+    from backend.db import upgrade
 
     upgrade(url)
     port = _free_port()

@@ -23,7 +23,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from backend.core.arrays import F64, Bool  # noqa: E402
-from backend.perception.capture import Capture as BackendCapture  # noqa: E402
+from backend.perception import Capture as BackendCapture  # noqa: E402
 from backend.planning import CollisionChecker  # noqa: E402
 from backend.robot import RobotDescription, ToolCalibration  # noqa: E402
 from sim.capture import Capture  # noqa: E402
@@ -118,7 +118,7 @@ class Configs:
 
 # -- stations ---------------------------------------------------------------------------
 def _round_trip(cap: Capture) -> BackendCapture:
-    from backend.perception.capture import load_capture
+    from backend.perception import load_capture
     from sim.capture import write_capture
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -201,7 +201,7 @@ def planner_checkers(
 ) -> tuple[CollisionChecker, CollisionChecker]:
     """The planner's checker of the capture (``make_plan``'s) and the same without the
     unseen-space policy (the cloud only)."""
-    from backend.perception.cloud import cloud_from_capture
+    from backend.perception import cloud_from_capture
     from backend.planning import plan_checker as _checker
 
     cloud = cloud_from_capture(st.backend_capture)

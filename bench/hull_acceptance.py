@@ -55,7 +55,7 @@ def audit(station: int, cap_dir: Path, roi: list[list[float]], scan_dir: Path) -
     """The checks of the module docstring on a finished scan directory."""
     from scipy.spatial import cKDTree
 
-    from backend.perception.roi import Roi
+    from backend.perception import Roi
     from backend.robot import UR10E, load_tool_calibration
     from sim.capture import read_capture
     from sim.plan_audit import cast_region

@@ -20,9 +20,12 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from backend.core.transforms import invert_T, so3_exp  # noqa: E402
-from backend.perception.capture import Capture  # noqa: E402
-from backend.perception.cloud import cloud_from_capture  # noqa: E402
-from backend.perception.roi import Roi, rectangle  # noqa: E402
+from backend.perception import (  # noqa: E402
+    Capture,
+    Roi,
+    cloud_from_capture,
+    rectangle,
+)
 from backend.planning import (  # noqa: E402
     CollisionChecker,
     FclRobot,
@@ -38,7 +41,7 @@ def _capture() -> tuple[Capture, str]:
     try:
         import tempfile
 
-        from backend.perception.capture import load_capture
+        from backend.perception import load_capture
         from sim.capture import capture_station, write_capture
 
         cap = capture_station("hull_section", 0, distance=1.0)  # collision-free pose

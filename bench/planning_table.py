@@ -48,8 +48,7 @@ def run_row(
 ) -> dict[str, Any]:
     """Capture, plan and judge one row."""
     from backend.core.errors import HullscanError
-    from backend.perception.capture import load_capture
-    from backend.perception.roi import parse_roi
+    from backend.perception import load_capture, parse_roi
     from backend.planning import make_plan
     from sim.capture import capture_station, write_capture
     from sim.plan_audit import region_truth

@@ -44,10 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from backend.perception import Capture, Roi, load_capture, rectangle  # noqa: E402  # noqa: E402
 from backend.perception import cloud as new_cloud  # noqa: E402
 from backend.perception import locate as new_locate  # noqa: E402
-from backend.perception.capture import Capture, load_capture  # noqa: E402
-from backend.perception.roi import Roi, rectangle  # noqa: E402
 from backend.planning import raster as new_raster  # noqa: E402
 
 REFERENCE = "0ab3359"

@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from backend.core.arrays import F64
-from backend.perception.capture import load_capture
-from backend.perception.roi import Roi, rectangle
+from backend.perception import Roi, load_capture, rectangle
 from backend.planning import make_plan
 from sim.capture import Capture, capture_station, write_capture
 from sim.scene import Scene

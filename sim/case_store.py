@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from backend.perception.roi import Roi
+from backend.perception import Roi
 
 from .capture import read_capture, write_capture
 from .plan_audit import RegionTruth

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from backend.core.arrays import F64, Bool
 from backend.core.transforms import invert_T, transform_points
-from backend.perception.roi import Roi
+from backend.perception import Roi
 from backend.robot import UR10E, RobotDescription, ik_tcp, load_tool_calibration
 from backend.robot import nearest_solution as _nearest
 

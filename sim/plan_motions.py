@@ -17,8 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64, Bool
-from backend.formats import PlanDocument, WaypointPlanDocument, is_plan_v2
-from backend.formats.plan import ApproachPathV1Doc
+from backend.formats import ApproachPathV1Doc, PlanDocument, WaypointPlanDocument, is_plan_v2
 from backend.robot import UR10E, RobotDescription, fk, ik_tcp, load_tool_calibration
 
 from .configuration_check import sample_joint_path

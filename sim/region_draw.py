@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64
-from backend.perception.roi import Roi, polygon_mask, rectangle
+from backend.perception import Roi, polygon_mask, rectangle
 
 from .capture import Capture
 from .world import World

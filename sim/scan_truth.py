@@ -75,7 +75,7 @@ def roi_true_surface(cell: SimCell, capture: Any, polygon_px: F64, stride_px: in
         polygon_px: ROI polygon (P, 2) [px].
         stride_px: Pixel stride of the sampling.
     """
-    from backend.perception.roi import Roi
+    from backend.perception import Roi
 
     K = np.asarray(capture.K, dtype=np.float64)
     H, W = capture.depth_m.shape

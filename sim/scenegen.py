@@ -27,9 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from backend.perception.capture import Capture as BackendCapture
-from backend.perception.capture import load_capture
-from backend.perception.roi import Roi
+from backend.perception import Capture as BackendCapture
+from backend.perception import Roi, load_capture
 
 from .capture import Capture, capture_station, write_capture
 from .errors import SimError

@@ -6,6 +6,7 @@ The stage order and the boundaries are import-linter contracts (``.importlinter`
 
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 
 import grimp
@@ -85,3 +86,27 @@ def test_no_module_over_the_size_of_one_concept() -> None:
     }
     long = {name: n for name, n in sorted(sizes.items()) if n > MAX_MODULE_LINES}
     assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by concept): {long}"
+
+
+def _package(module: str) -> str:
+    """``backend.<stage>`` for a backend module, else its top-level package."""
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "backend" else parts[0]
+
+
+def test_other_packages_use_a_backend_package_through_its_face() -> None:
+    """``from backend.planning import X``, not ``from backend.planning.cspace import X``
+    (backend.core, a set of independent helpers, aside): the face is the contract."""
+    inward = []
+    for package in (*PACKAGES, "bench", "examples"):
+        for path in (ROOT / package).rglob("*.py"):
+            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if not isinstance(node, ast.ImportFrom) or node.level or not node.module:
+                    continue
+                target = node.module
+                if not target.startswith("backend.") or target.startswith("backend.core"):
+                    continue
+                if target.count(".") > 1 and _package(target) != _package(module):
+                    inward.append(f"{module}:{node.lineno} imports {target}")
+    assert not inward, "import these from the package's __init__:\n" + "\n".join(inward)

@@ -17,8 +17,8 @@ from .routes import health
 
 def build_services(settings: Settings) -> Services:
     """Open the database, artifact store and job backend described by ``settings``."""
-    from backend.db.session import make_engine, make_session_factory
-    from backend.jobs.engine import make_backend
+    from backend.db import make_engine, make_session_factory
+    from backend.jobs import make_backend
     from backend.storage import ArtifactStore
 
     settings.data_dir.mkdir(parents=True, exist_ok=True)

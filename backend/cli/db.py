@@ -27,7 +27,7 @@ def _url(url: str | None) -> str:
 
 
 def _shown(url: str) -> str:
-    from backend.db.session import normalize_url
+    from backend.db import normalize_url
 
     return normalize_url(url).render_as_string(hide_password=True)
 

@@ -114,8 +114,7 @@ def register(app: typer.Typer) -> None:
         from rich.progress import Progress
 
         from backend.core.errors import HullscanError
-        from backend.perception.capture import load_capture
-        from backend.perception.roi import load_roi
+        from backend.perception import load_capture, load_roi
         from backend.planning import load_cell, make_plan
 
         console = Console(stderr=True)

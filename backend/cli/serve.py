@@ -35,7 +35,7 @@ def run(
     import uvicorn
 
     from backend.api import create_app
-    from backend.db.migrate import upgrade
+    from backend.db import upgrade
 
     settings = _settings(api_host=host, api_port=port, viewer_port=viewer_port, data_dir=data_dir)
     logging.basicConfig(

@@ -23,7 +23,7 @@ def worker(
     restarted; SIGTERM/Ctrl-C stops them.
     """
     from backend.core.settings import get_settings
-    from backend.jobs.dramatiq_backend import default_queue_name, run_worker
+    from backend.jobs import default_queue_name, run_worker
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"

@@ -33,6 +33,7 @@ from .safety import SafetyLimits as SafetyLimits
 from .safety import check_limits as check_limits
 from .scanner import ContactScanner as ContactScanner
 from .scanner import ScanResult as ScanResult
+from .summary import scan_summary as scan_summary
 from .timing import LoopTimer as LoopTimer
 from .translation import TangentStep as TangentStep
 from .translation import along_track_distance as along_track_distance

@@ -12,6 +12,7 @@ from .camera import CameraDocument as CameraDocument
 from .plan import PLAN_FORMAT as PLAN_FORMAT
 from .plan import PLAN_VERSION as PLAN_VERSION
 from .plan import WAYPOINT_PLAN_FORMAT as WAYPOINT_PLAN_FORMAT
+from .plan import ApproachPathV1Doc as ApproachPathV1Doc
 from .plan import PlanDocument as PlanDocument
 from .plan import WaypointPlanDocument as WaypointPlanDocument
 from .plan import is_plan_v2 as is_plan_v2

@@ -5,7 +5,11 @@ functions (:func:`submit`, :func:`get_job`, :func:`list_jobs`, :func:`request_ca
 :func:`make_backend` for the process that runs jobs.
 """
 
+from .capture_io import capture_files as capture_files
+from .capture_io import save_capture_files as save_capture_files
 from .context import JobContext as JobContext
+from .dramatiq_backend import default_queue_name as default_queue_name
+from .dramatiq_backend import run_worker as run_worker
 from .engine import JobBackend as JobBackend
 from .engine import make_backend as make_backend
 from .errors import InvalidJobParamsError as InvalidJobParamsError
@@ -15,6 +19,9 @@ from .errors import JobNotFoundError as JobNotFoundError
 from .errors import JobStateConflictError as JobStateConflictError
 from .errors import JobTimedOut as JobTimedOut
 from .errors import UnknownJobKindError as UnknownJobKindError
+from .events import Event as Event
+from .events import is_final as is_final
+from .events import state_event as state_event
 from .registry import JobKind as JobKind
 from .registry import get_kind as get_kind
 from .registry import job_kind as job_kind

@@ -13,10 +13,9 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
+from backend.db import Capture as CaptureRow
 from backend.db import crud
-from backend.db.models.capture import Capture as CaptureRow
-from backend.perception import decode_markers
-from backend.perception.capture import Capture, parse_capture
+from backend.perception import Capture, decode_markers, parse_capture
 from backend.storage import ArtifactStore
 
 CAPTURE_MEDIA_TYPES = {

@@ -30,7 +30,7 @@ from dramatiq.middleware import TimeLimit, default_middleware
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
-from backend.db.session import make_engine, make_session_factory
+from backend.db import make_engine, make_session_factory
 
 from . import lifecycle
 from .errors import JobTimedOut

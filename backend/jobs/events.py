@@ -27,7 +27,7 @@ from contextlib import asynccontextmanager
 from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
-    from backend.db.models import Job
+    from backend.db import Job
 
 log = logging.getLogger(__name__)
 

@@ -73,8 +73,7 @@ class PlanParams(BaseModel):
 def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
     """Plan a collision-checked raster scan of an ROI of a capture and store plan.json."""
     from backend.db import crud
-    from backend.perception.capture import load_capture
-    from backend.perception.roi import parse_roi
+    from backend.perception import load_capture, parse_roi
     from backend.planning import make_plan
 
     from .capture_io import load_capture as load_stored_capture

@@ -150,8 +150,7 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
 
 
 def _persist(ctx: JobContext, params: ScanParams, plan_id: str | None, out: Any) -> dict[str, Any]:
-    from backend.db import crud
-    from backend.db.models.scan import ScanState
+    from backend.db import ScanState, crud
 
     digests: dict[str, str] = {}
     with ctx.session_factory() as session:

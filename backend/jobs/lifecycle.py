@@ -17,8 +17,7 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.clock import as_utc, utcnow
-from backend.db.models import Job, JobState
-from backend.db.session import session_scope
+from backend.db import Job, JobState, session_scope
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
-from backend.db.models import Job, JobState
+from backend.db import Job, JobState
 
 from . import lifecycle
 from .events import EventPublisher, state_event

@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
-from backend.db.models import Job, JobState
+from backend.db import Job, JobState
 from backend.storage import ArtifactStore
 
 from . import lifecycle

@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 from backend.core.clock import utcnow
 from backend.core.errors import InvalidInputError
 from backend.core.settings import Settings, get_settings
-from backend.db.models import Job, JobState, Part
+from backend.db import Job, JobState, Part
 
 from .errors import InvalidJobParamsError, JobNotFoundError, JobStateConflictError
 from .registry import get_kind

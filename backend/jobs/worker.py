@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
-from backend.db.session import make_engine, make_session_factory
+from backend.db import make_engine, make_session_factory
 from backend.storage import ArtifactStore
 
 from .kinds import load_kinds

@@ -9,6 +9,9 @@ from .colormap import viridis_table as viridis_table
 from .cscan import CScanGrid as CScanGrid
 from .cscan import cscan_grid as cscan_grid
 from .errors import NdtError as NdtError
+from .friction import friction_coefficient as friction_coefficient
+from .friction import line_statistics as line_statistics
+from .friction import relative_to_line as relative_to_line
 from .gates import GateResult as GateResult
 from .gates import depth_from_tof as depth_from_tof
 from .gates import envelope as envelope

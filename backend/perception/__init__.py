@@ -4,6 +4,7 @@ from .capture import Capture as Capture
 from .capture import CaptureError as CaptureError
 from .capture import load_capture as load_capture
 from .capture import parse_capture as parse_capture
+from .cloud import MIN_DEPTH_M as MIN_DEPTH_M
 from .cloud import NormalEstimate as NormalEstimate
 from .cloud import PixelCloud as PixelCloud
 from .cloud import backproject as backproject
@@ -11,6 +12,8 @@ from .cloud import cloud_from_capture as cloud_from_capture
 from .cloud import estimate_normals as estimate_normals
 from .cloud import estimate_normals_at as estimate_normals_at
 from .cloud import project_to_pixels as project_to_pixels
+from .depth_filter import fill_surface_gaps as fill_surface_gaps
+from .depth_filter import smooth_depth as smooth_depth
 from .errors import LocateError as LocateError
 from .errors import PerceptionError as PerceptionError
 from .errors import RoiError as RoiError
@@ -24,5 +27,6 @@ from .markers import decode_markers as decode_markers
 from .roi import Roi as Roi
 from .roi import load_roi as load_roi
 from .roi import parse_roi as parse_roi
+from .roi import polygon_mask as polygon_mask
 from .roi import rectangle as rectangle
 from .roi import roi_mask as roi_mask

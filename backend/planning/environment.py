@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from backend.core.arrays import F64, Bool
-from backend.perception.cloud import PixelCloud
+from backend.perception import PixelCloud
 from backend.robot import UR10E, RobotDescription, ToolCalibration
 
 from .cell import CellDescription

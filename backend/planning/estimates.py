@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from backend.core.arrays import F64
-from backend.perception.cloud import PixelCloud
+from backend.perception import PixelCloud
 
 from .approach import Approach
 from .transfers import Transfer

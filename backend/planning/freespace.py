@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from backend.core.arrays import F32, F64, Bool
-from backend.perception.cloud import MIN_DEPTH_M, PixelCloud
+from backend.perception import MIN_DEPTH_M, PixelCloud
 
 from .errors import PlanInputError
 

@@ -17,11 +17,15 @@ from typing import Literal
 import numpy as np
 
 from backend.core.arrays import F64
-from backend.perception.capture import Capture
-from backend.perception.cloud import PixelCloud, cloud_from_capture
-from backend.perception.depth_filter import fill_surface_gaps, smooth_depth
-from backend.perception.locate import locate_large
-from backend.perception.roi import Roi
+from backend.perception import (
+    Capture,
+    PixelCloud,
+    Roi,
+    cloud_from_capture,
+    fill_surface_gaps,
+    locate_large,
+    smooth_depth,
+)
 from backend.robot import UR10E, RobotDescription, ToolCalibration, load_tool_calibration
 
 from .approach import Approach, plan_start_approach

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter1d
 
 from backend.core.arrays import F64
-from backend.perception.cloud import PixelCloud, estimate_normals_at, project_to_pixels
+from backend.perception import PixelCloud, estimate_normals_at, project_to_pixels
 
 from .errors import PlanInputError
 from .raster_lines import Direction, _lines_from_region, select_lines

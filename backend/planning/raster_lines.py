@@ -17,8 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64
-from backend.perception.cloud import PixelCloud
-from backend.perception.errors import PerceptionError
+from backend.perception import PerceptionError, PixelCloud
 
 from .errors import PlanInputError
 from .line_set import _directed_gap, _Line, _LineSet, line_gap

@@ -22,12 +22,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.control.recorder import STAGES
-from backend.control.scanner import ScanResult
-from backend.control.summary import scan_summary
+from backend.control import STAGES, ScanResult, scan_summary
 from backend.core.arrays import F64
-from backend.ndt import CScanGrid, cscan_grid
-from backend.ndt.friction import friction_coefficient, line_statistics, relative_to_line
+from backend.ndt import (
+    CScanGrid,
+    cscan_grid,
+    friction_coefficient,
+    line_statistics,
+    relative_to_line,
+)
 
 from .errors import ReconstructionError
 from .heatmap import write_heatmap_png

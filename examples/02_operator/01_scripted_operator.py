@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> None:
 
     from backend.api import create_app
     from backend.core.settings import Settings
-    from backend.db.migrate import upgrade
+    from backend.db import upgrade
     from frontend.viewer import start_viewer
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from backend.perception.capture import Capture
+from backend.perception import Capture
 
 from . import _geometry as geo
 from ._client import ApiClient

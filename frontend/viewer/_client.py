@@ -17,7 +17,7 @@ from typing import Any
 
 import httpx
 
-from backend.perception.capture import Capture, parse_capture
+from backend.perception import Capture, parse_capture
 
 from .errors import ApiError
 

@@ -133,7 +133,7 @@ def display_cloud(
         stride: Keep every ``stride``-th pixel in u and v (1 = the full image).
         min_depth_m: Depths below this are dropped [m].
     """
-    from backend.perception.cloud import backproject
+    from backend.perception import backproject
 
     Z = np.asarray(depth_m, dtype=np.float64)
     mask = np.zeros(Z.shape, dtype=bool)

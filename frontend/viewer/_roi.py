@@ -13,8 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64
-from backend.perception.errors import RoiError
-from backend.perception.roi import Roi, parse_roi, rectangle
+from backend.perception import Roi, RoiError, parse_roi, rectangle
 
 from .errors import RoiEditError
 

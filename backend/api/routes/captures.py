@@ -12,8 +12,8 @@ from fastapi.responses import Response
 from backend.api.deps import ServicesDep, SessionDep, WriteAuth
 from backend.api.schemas.captures import CapturePublic, CapturesPublic, SimulatedCaptureCreate
 from backend.db import crud
+from backend.jobs import capture_files, save_capture_files
 from backend.jobs import service as job_service
-from backend.jobs.capture_io import capture_files, save_capture_files
 from backend.storage import ArtifactTooLargeError
 
 router = APIRouter(prefix="/captures", tags=["captures"])

@@ -18,10 +18,8 @@ from backend.api.schemas.jobs import (
     JobPublic,
     JobsPublic,
 )
-from backend.db.models import JobState
-from backend.jobs import service
-from backend.jobs.events import Event, is_final, state_event
-from backend.jobs.registry import registered_kinds
+from backend.db import JobState
+from backend.jobs import Event, is_final, registered_kinds, service, state_event
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 

@@ -16,8 +16,7 @@ from backend.api.schemas.parts import (
     PartPublic,
     PartsPublic,
 )
-from backend.db import crud
-from backend.db.models import Part
+from backend.db import Part, crud
 
 router = APIRouter(prefix="/parts", tags=["parts"])
 

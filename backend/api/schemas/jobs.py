@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.db.models import JobState
+from backend.db import JobState
 
 
 class JobCreate(BaseModel):
