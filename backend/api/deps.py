@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Query, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -47,6 +47,12 @@ def get_db(services: ServicesDep) -> Iterator[Session]:
 
 
 SessionDep = Annotated[Session, Depends(get_db)]
+
+MAX_OFFSET = 2**63 - 1
+"""Largest list offset: what an SQL OFFSET (a signed 64-bit integer) can hold."""
+OffsetQuery = Annotated[
+    int, Query(ge=0, le=MAX_OFFSET, description="Rows to skip (at most 2^63 − 1).")
+]
 
 _bearer = HTTPBearer(auto_error=False)
 

@@ -23,6 +23,9 @@ from backend.formats import CameraDocument, first_error
 from backend.hardware import CameraIntrinsics
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_IMAGE_PIXELS = 40_000_000
+"""Most pixels a capture image may have (a 4K colour image has 8.3 million), checked on the
+PNG header before anything is decoded."""
 CAPTURE_FILES = ("rgb.png", "depth.png", "camera.json")
 
 
@@ -66,13 +69,20 @@ def _decode_png(data: bytes, field: str) -> NDArray[Any]:
         raise CaptureError(f"{field} is not a PNG file (bad signature)", field=field)
     try:
         with Image.open(io.BytesIO(data)) as img:
+            width, height = img.size  # from the header: nothing decoded yet
+            if width * height > MAX_IMAGE_PIXELS:
+                raise CaptureError(
+                    f"{field} is {width}x{height} px; at most {MAX_IMAGE_PIXELS:,} pixels "
+                    "are accepted",
+                    field=field,
+                )
             img.load()  # forces a full decode: a truncated file raises here
             if img.mode in ("I;16", "I;16B", "I;16L"):
                 return np.asarray(img, dtype=np.uint16)
             if img.mode == "I":
                 return np.asarray(img, dtype=np.int32)
             return np.asarray(img)
-    except (OSError, SyntaxError, ValueError) as exc:
+    except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as exc:
         raise CaptureError(f"{field} could not be decoded: {exc}", field=field) from exc
 
 

@@ -109,6 +109,8 @@ def test_capture_upload_roundtrip_and_download(client: TestClient) -> None:
         ("depth_8bit", "depth.png"),
         ("zero_fx", "camera.json.K"),
         ("bad_json", "camera.json"),
+        ("huge_rgb", "rgb.png"),
+        ("bomb_rgb", "rgb.png"),
     ],
 )
 def test_bad_captures_rejected_nothing_written(
@@ -116,7 +118,7 @@ def test_bad_captures_rejected_nothing_written(
 ) -> None:
     import numpy as np
 
-    from tests.perception.test_capture import _png
+    from tests.perception.test_capture import _png, _png_header_only
 
     good = make_capture_files()
     cam = json.loads(good["camera_json"])
@@ -126,6 +128,8 @@ def test_bad_captures_rejected_nothing_written(
         "depth_8bit": {"depth": _png(np.zeros((48, 64), dtype=np.uint8))},
         "zero_fx": {"camera": json.dumps(cam).encode()},
         "bad_json": {"camera": b"{"},
+        "huge_rgb": {"rgb": _png_header_only(7000, 7000)},
+        "bomb_rgb": {"rgb": _png_header_only(16000, 16000)},
     }[override]
     r = client.post("/api/v1/captures", files=_files(**bad))
     assert r.status_code == 422, r.text
@@ -207,3 +211,15 @@ def test_capture_showing_a_registered_code_is_attached_to_its_part(client: TestC
         "/api/v1/captures", files=_capture_showing("HULL-A/1"), data={"part_id": part_b}
     ).json()
     assert given["part_id"] == part_b
+
+
+@pytest.mark.parametrize("path", ["/api/v1/parts", "/api/v1/captures", "/api/v1/jobs"])
+def test_list_offsets_beyond_sql_are_422(client: TestClient, path: str) -> None:
+    top = 2**63 - 1
+    ok = client.get(path, params={"offset": top})
+    assert ok.status_code == 200, ok.text
+    assert ok.json()["data"] == []
+    for bad in (top + 1, 10**30, -1):
+        r = client.get(path, params={"offset": bad})
+        assert r.status_code == 422 and r.headers["content-type"] == PROBLEM, (bad, r.text)
+        assert r.json()["errors"][0]["loc"].endswith("offset")

@@ -162,3 +162,30 @@ def test_joint_path_end_within_tolerance_is_accepted() -> None:
     edge = [0.0, 0.0, np.pi, 0.0, 0.0, 2 * np.pi]  # the ranges' edges are inside
     cap = parse_capture(**_with_camera(joint_positions=Q_CAP, joint_path_to_capture=[edge, end]))
     assert cap.joint_path_to_capture is not None
+
+
+def _png_header_only(width: int, height: int) -> bytes:
+    """A PNG whose header claims ``width`` × ``height`` RGB pixels, with no image data."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        crc = zlib.crc32(kind + body) & 0xFFFFFFFF
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", crc)
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize(
+    ("side", "message"),
+    [
+        (7000, r"rgb\.png is 7000x7000 px; at most 40,000,000 pixels"),
+        (16000, r"rgb\.png could not be decoded: .*decompression bomb"),  # Pillow's own limit
+    ],
+)
+def test_an_image_too_large_is_refused_from_its_header(side: int, message: str) -> None:
+    files = make_capture_files()
+    files["rgb_png"] = _png_header_only(side, side)
+    with pytest.raises(CaptureError, match=message):
+        parse_capture(**files)

@@ -9,7 +9,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, UploadFile
 from fastapi.responses import Response
 
-from backend.api.deps import ServicesDep, SessionDep, WriteAuth
+from backend.api.deps import OffsetQuery, ServicesDep, SessionDep, WriteAuth
 from backend.api.schemas.captures import CapturePublic, CapturesPublic, SimulatedCaptureCreate
 from backend.db import crud
 from backend.jobs import capture_files, save_capture_files
@@ -90,7 +90,7 @@ def list_captures(
     session: SessionDep,
     part_id: str | None = None,
     session_id: str | None = None,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> CapturesPublic:
     rows, count = crud.list_captures(

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, s
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from backend.api.deps import Services, ServicesDep, SessionDep, WriteAuth
+from backend.api.deps import OffsetQuery, Services, ServicesDep, SessionDep, WriteAuth
 from backend.api.schemas.jobs import (
     JobCreate,
     JobKindPublic,
@@ -49,7 +49,7 @@ def read_jobs(
     kind: str | None = None,
     part_id: str | None = None,
     limit: Annotated[int, Query(ge=1, le=service.MAX_LIST_LIMIT)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> JobsPublic:
     """Jobs, newest first, filtered by state(s), kind and part."""
     items, count = service.list_jobs(

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from backend.api.deps import SessionDep, WriteAuth
+from backend.api.deps import OffsetQuery, SessionDep, WriteAuth
 from backend.api.schemas.parts import (
     HistoryEntryPublic,
     MarkerCreate,
@@ -45,7 +45,7 @@ def create_part(body: PartCreate, session: SessionDep) -> PartPublic:
 def list_parts(
     session: SessionDep,
     q: Annotated[str | None, Query(description="Substring of the name or a QR payload.")] = None,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> PartsPublic:
     """Parts, newest first; ``q`` searches names and QR payloads."""
