@@ -259,7 +259,8 @@ class ArtifactStore:
         return removed
 
     def _missing(self, digest: str) -> ArtifactNotFoundError:
-        return ArtifactNotFoundError(f"artifact {digest} is not in the store at {self.root}")
+        # The message reaches API clients: it names the digest, not where the store lives.
+        return ArtifactNotFoundError(f"artifact {digest} is not in the artifact store")
 
 
 def _iter_source(source: Iterable[bytes] | BinaryIO) -> Iterator[bytes]:

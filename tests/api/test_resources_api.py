@@ -223,3 +223,35 @@ def test_list_offsets_beyond_sql_are_422(client: TestClient, path: str) -> None:
         r = client.get(path, params={"offset": bad})
         assert r.status_code == 422 and r.headers["content-type"] == PROBLEM, (bad, r.text)
         assert r.json()["errors"][0]["loc"].endswith("offset")
+
+
+def test_uploaded_artifacts_never_run_as_pages_and_keep_any_name(client: TestClient) -> None:
+    name = "Prüfbericht ✓.html"
+    up = client.post(
+        "/api/v1/artifacts", files={"file": (name, b"<script>alert(1)</script>", "text/html")}
+    )
+    assert up.status_code == 201, up.text
+    digest = up.json()["digest"]
+    for _ in range(2):  # the name does not break later reads
+        r = client.get(f"/api/v1/artifacts/{digest}")
+        assert r.status_code == 200 and r.content == b"<script>alert(1)</script>"
+        disposition = r.headers["content-disposition"]
+        assert disposition.startswith("attachment;")
+        assert "filename*=UTF-8''Pr%C3%BCfbericht%20%E2%9C%93.html" in disposition
+        assert r.headers["x-content-type-options"] == "nosniff"
+        assert r.headers["content-security-policy"] == "sandbox"
+    png = client.post("/api/v1/artifacts", files={"file": ("a.png", b"\x89PNG-ish", "image/png")})
+    r = client.get(f"/api/v1/artifacts/{png.json()['digest']}")
+    assert r.headers["content-disposition"] == 'inline; filename="a.png"'
+
+
+def test_an_artifact_lost_from_disk_is_404_without_the_store_path(
+    client: TestClient, tmp_path: Path
+) -> None:
+    up = client.post("/api/v1/artifacts", files={"file": ("x.bin", b"lost bytes", None)})
+    digest = up.json()["digest"]
+    services = client.app.state.services  # type: ignore[attr-defined]
+    services.store.path(digest).unlink()
+    r = client.get(f"/api/v1/artifacts/{digest}")
+    assert r.status_code == 404 and r.headers["content-type"] == PROBLEM
+    assert digest in r.json()["detail"] and str(tmp_path) not in r.text

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 from typing import Annotated
+from urllib.parse import quote
 
 from fastapi import APIRouter, File, UploadFile
 from fastapi.responses import StreamingResponse
@@ -13,6 +15,39 @@ from backend.db import crud
 from backend.storage import validate_digest
 
 router = APIRouter(prefix="/artifacts", tags=["artifacts"])
+
+INLINE_MEDIA_TYPES = frozenset(
+    {
+        "application/json",
+        "application/octet-stream",
+        "application/x-npz",
+        "application/x-ply",
+        "application/zip",
+        "image/jpeg",
+        "image/png",
+        "model/gltf-binary",
+        "text/csv",
+        "text/plain",
+    }
+)
+"""Media types shown in the browser; any other (HTML, SVG, scripts) is a download, so an
+uploaded page never runs from the service's origin."""
+
+
+def content_disposition(media_type: str, name: str | None) -> str:
+    """``Content-Disposition`` for an artifact (RFC 6266): ``inline`` for the media types of
+    :data:`INLINE_MEDIA_TYPES`, else ``attachment``; the name as an ASCII ``filename`` and,
+    when it is not plain ASCII, as UTF-8 ``filename*`` (RFC 5987)."""
+    kind = (
+        "inline" if media_type.split(";")[0].strip().lower() in INLINE_MEDIA_TYPES else "attachment"
+    )
+    if not name:
+        return kind
+    ascii_name = re.sub(r'[^\x20-\x7e]|["\\]', "_", name)
+    header = f'{kind}; filename="{ascii_name}"'
+    if ascii_name != name:
+        header += f"; filename*=UTF-8''{quote(name, safe='')}"
+    return header
 
 
 @router.post("", status_code=201, dependencies=[WriteAuth])
@@ -41,12 +76,17 @@ def download_artifact(digest: str, services: ServicesDep, session: SessionDep) -
     """The blob's bytes, streamed, with its media type.
 
     The name must be a sha256 digest (64 lowercase hex); anything else, such as a path, is a
-    422 and never reaches the file system.
+    422 and never reaches the file system. Only the media types of
+    :data:`INLINE_MEDIA_TYPES` are served inline, and never sniffed or run as a page.
     """
     row = crud.get_artifact(session, digest=validate_digest(digest))
-    headers = {"ETag": f'"{row.digest}"', "Cache-Control": "public, max-age=31536000, immutable"}
-    if row.original_name:
-        headers["Content-Disposition"] = f'inline; filename="{row.original_name}"'
+    headers = {
+        "ETag": f'"{row.digest}"',
+        "Cache-Control": "public, max-age=31536000, immutable",
+        "Content-Disposition": content_disposition(row.media_type, row.original_name),
+        "X-Content-Type-Options": "nosniff",
+        "Content-Security-Policy": "sandbox",
+    }
     return StreamingResponse(
         services.store.iter_chunks(row.digest), media_type=row.media_type, headers=headers
     )
