@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64
+from backend.stitching import marker_corners
 
 SUPERSAMPLE = 4
 """Rendering resolution over the output's, per axis."""
@@ -131,9 +132,7 @@ def code_plane_view(
     T = np.eye(4)
     T[:3, :3] = tilt @ spin
     T[:3, 3] = [rng.uniform(-0.08, 0.08), rng.uniform(-0.08, 0.08), rng.uniform(*distance_m)]
-    h = 0.5 * size_m
-    P = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]]) @ T[:3, :3].T
-    P += T[:3, 3]
+    P = marker_corners(size_m) @ T[:3, :3].T + T[:3, 3]
     uv = P @ np.asarray(K).T
     uv = uv[:, :2] / uv[:, 2:]
     v, u = np.mgrid[0:height, 0:width]

@@ -35,7 +35,6 @@ from scipy.spatial import cKDTree
 
 from backend.core.arrays import F64, Bool
 from backend.core.transforms import make_T
-from backend.formats import PlanDocument, is_plan_v2
 from backend.robot import UR10E, RobotDescription, fk, load_tool_calibration
 
 from .plan_audit import ExactChecker, RegionTruth, exact_collides
@@ -377,16 +376,9 @@ def audit_plan(
         approach_free=bool(approach_free),
         inconsistent=inc,
         first_collision=first,
-        plan_time_s=_plan_time_s(doc),
+        plan_time_s=float(doc.get("timings_ms", {}).get("total", float("nan"))) / 1e3,
         n_checked=exact.size + strict.size,
     )
-
-
-def _plan_time_s(doc: dict[str, Any]) -> float:
-    """The planner's wall time [s] a version-2 plan reports (NaN for other plans)."""
-    if not is_plan_v2(doc):
-        return float("nan")
-    return PlanDocument.model_validate(doc).timings_ms.get("total", float("nan")) / 1e3
 
 
 __all__ = ["PlanAudit", "audit_plan", "coverage"]

@@ -233,10 +233,14 @@ def refine_corners(gray: NDArray[np.generic], corners: F64) -> F64 | None:
     fourth corner onto the grid, a fine pass (strongest edge within FINE_REACH_MODULES)
     fits the sides (the coarse fit stands where the fine one fails).
     """
-    g = np.asarray(_gray(gray), dtype=np.float64)
-    c = np.asarray(corners, dtype=np.float64)
-    coarse = _fit_quad(g, c, COARSE_REACH_MODULES, outermost=True)
-    fine = _fit_quad(g, c if coarse is None else coarse, FINE_REACH_MODULES, outermost=False)
+    return _refine(np.asarray(_gray(gray), dtype=np.float64), np.asarray(corners, dtype=np.float64))
+
+
+def _refine(levels: F64, corners: F64) -> F64 | None:
+    """:func:`refine_corners` on grey levels (H, W) already in float64."""
+    coarse = _fit_quad(levels, corners, COARSE_REACH_MODULES, outermost=True)
+    start = corners if coarse is None else coarse
+    fine = _fit_quad(levels, start, FINE_REACH_MODULES, outermost=False)
     return coarse if fine is None else fine
 
 
@@ -251,6 +255,7 @@ def decode_markers(image: NDArray[np.generic], *, refine: bool = True) -> tuple[
         The markers sorted by payload.
     """
     gray = _gray(image)
+    levels = gray.astype(np.float64)  # the side fits sample it bilinearly
     found: dict[str, tuple[F64, Decoder]] = {}
     for text, corners in _zxing(gray):
         found[text] = (corners, "zxing")
@@ -258,7 +263,7 @@ def decode_markers(image: NDArray[np.generic], *, refine: bool = True) -> tuple[
         if not text:
             # Located, not decoded: read the rectified crop, from fitted corners (OpenCV's
             # fourth corner can be modules off on a small, oblique code).
-            fitted = refine_corners(gray, corners)
+            fitted = _refine(levels, corners)
             text = _decode_crop(gray, corners if fitted is None else fitted)
             if not text:
                 continue
@@ -266,7 +271,7 @@ def decode_markers(image: NDArray[np.generic], *, refine: bool = True) -> tuple[
             found[text] = (corners, "opencv")
     out = []
     for text, (corners, decoder) in sorted(found.items()):
-        fitted = refine_corners(gray, corners) if refine else None
+        fitted = _refine(levels, corners) if refine else None
         out.append(
             DecodedMarker(text, corners if fitted is None else fitted, decoder, fitted is not None)
         )
