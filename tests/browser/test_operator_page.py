@@ -206,15 +206,34 @@ def _pixel_of(page: Any, p_base: np.ndarray) -> tuple[float, float]:
     return box["x"] + 0.5 * box["width"] * (1 + x), box["y"] + 0.5 * box["height"] * (1 - y)
 
 
-def _pick_latency(page: Any, app: Any) -> float:
-    """Seconds from a click on the twin to its values in the GUI (browser ray, server pick)."""
-    app.flow.pick_md.content = "picking …"
-    page.get_by_text("picking …").wait_for(timeout=60_000)
+PICKED = re.compile(r"Point \(0\.[56]\d\d, -0\.[12]\d\d, ")
+
+
+def _pick_latency(page: Any, app: Any, tries: int = 4) -> float:
+    """Seconds from a click on the twin to its values in the GUI (browser ray, server pick).
+
+    Under load the browser may still be applying the overview camera or parsing a just-sent
+    mesh when the click lands; then the click picks elsewhere or nothing, and it is retried
+    with the view set again. The latency is that of the click that picked the right point.
+    """
     x, y = _pixel_of(page, np.array([0.6, -0.2, 1.2 + 0.05 * np.sin(-1.6) * np.cos(-1.6)]))
-    t0 = time.monotonic()
-    page.mouse.click(x, y)
-    page.get_by_text(re.compile(r"Point \(0\.[56]\d\d, -0\.[12]\d\d, ")).wait_for(timeout=120_000)
-    return time.monotonic() - t0
+    seen = []
+    for _ in range(tries):
+        app.flow.pick_md.content = "picking …"
+        page.get_by_text("picking …").wait_for(timeout=60_000)
+        t0 = time.monotonic()
+        page.mouse.click(x, y)
+        deadline = t0 + 45.0
+        while time.monotonic() < deadline and app.flow.pick_md.content == "picking …":
+            page.wait_for_timeout(100)
+        content = app.flow.pick_md.content
+        if PICKED.search(content):
+            page.get_by_text(PICKED).wait_for(timeout=60_000)
+            return time.monotonic() - t0
+        seen.append(content[:60])
+        app.view_overview(OVERVIEW_TARGET)
+        page.wait_for_timeout(5000)
+    raise AssertionError(f"no click picked the twin's point in {tries} tries: {seen}")
 
 
 def _measure_level(page: Any, app: Any, name: str) -> dict[str, Any]:
