@@ -54,6 +54,10 @@ class Capture:
             order, to reach ``joint_positions`` (a joint-space polyline, the last row is
             ``joint_positions``); the volume the robot swept along it is free. None when
             unknown.
+        T_base_camera_true: The camera's true pose (4, 4) where the simulated mount differs
+            from the nominal calibration (:class:`CaptureErrors`); None when it does not.
+        depth_scale_factor: True ratio of the depth this camera reports to the true depth
+            (1 + the capture's depth-scale bias).
     """
 
     rgb: NDArray[np.uint8]
@@ -68,6 +72,8 @@ class Capture:
     part_base: trimesh.Trimesh | None = None
     markers_base: tuple[MarkerTruth, ...] = ()
     joint_path_to_capture: F64 | None = None
+    T_base_camera_true: F64 | None = None
+    depth_scale_factor: float = 1.0
 
     @property
     def width(self) -> int:
@@ -76,6 +82,47 @@ class Capture:
     @property
     def height(self) -> int:
         return int(self.rgb.shape[0])
+
+
+@dataclass(frozen=True)
+class CaptureErrors:
+    """Calibration errors of a simulated capture, which its consumers never see.
+
+    Attributes:
+        depth_scale_sigma: σ of the per-capture depth-scale bias (a D415's depth is off
+            by a fraction of a percent, differently after each re-calibration and with
+            temperature); the stored depth is the rendered one times ``1 + bias``.
+        mount_m: Length of the offset of the tool's true camera mount from the nominal
+            calibration [m], in a direction drawn once per scene (the camera seed).
+        mount_rad: Angle of the mount's rotation offset [rad], about an axis drawn likewise.
+    """
+
+    depth_scale_sigma: float = 0.0
+    mount_m: float = 0.0
+    mount_rad: float = 0.0
+
+    def mount_offset(self, seed: int) -> F64:
+        """The true mount relative to the nominal one, ``inv(T_nominal) @ T_true`` (4, 4)."""
+        from backend.core.transforms import so3_exp
+
+        rng = np.random.default_rng([seed, 0x6D6F756E74])  # one draw per scene and tool
+        t, w = rng.normal(size=3), rng.normal(size=3)
+        T = np.eye(4)
+        T[:3, :3] = so3_exp(w / np.linalg.norm(w) * self.mount_rad)
+        T[:3, 3] = t / np.linalg.norm(t) * self.mount_m
+        return T
+
+    def depth_factor(self, rng: np.random.Generator) -> float:
+        """``1 + bias`` of one capture."""
+        return float(1.0 + self.depth_scale_sigma * rng.standard_normal())
+
+
+EXACT = CaptureErrors()
+"""No calibration error: the camera is where the nominal calibration says, depth exact in scale."""
+REALISTIC = CaptureErrors(depth_scale_sigma=0.005, mount_m=0.001, mount_rad=float(np.radians(0.2)))
+"""A D415 on a hand-eye calibration of ordinary quality: 0.5 % depth scale, 1 mm and 0.2°."""
+CAPTURE_ERRORS = {"exact": EXACT, "realistic": REALISTIC}
+"""Named error presets (CLI ``--errors``, job parameter ``errors``)."""
 
 
 def _as_world(scene: Scene | World | str | Path) -> World:
@@ -94,6 +141,8 @@ def capture_station(
     distance: float | None = None,
     seed: int = 0,
     tool: str = "cw_probe",
+    errors: CaptureErrors = EXACT,
+    view_first: bool = False,
 ) -> Capture:
     """Take a simulated capture at a station.
 
@@ -110,18 +159,25 @@ def capture_station(
         distance: Camera stand-off [m]; default: the station's ``distance``.
         seed: Combined with the scene's camera seed for the noise.
         tool: Tool calibration name.
+        errors: Calibration errors of the simulated camera (the capture keeps the nominal
+            camera pose; the true one and the depth factor are its ground truth).
+        view_first: Prefer the face-on, upright view of the target over a configuration
+            nearer the home (:func:`sim.station_pose.reachable_camera_pose`).
     """
     world = _as_world(scene)
     k = world.scene.station_index(station)
     T_base_camera, T_base_flange, q, path = capture_motion(
-        world, k, look_at=look_at, distance=distance, tool=tool
+        world, k, look_at=look_at, distance=distance, tool=tool, view_first=view_first
     )
     rng = np.random.default_rng([world.scene.camera.seed, seed])
     spec = spec_from_scene(world)
-    frame = capture_frame(world, k, T_base_camera, rng, spec)
+    T_true = T_base_camera @ errors.mount_offset(world.scene.camera.seed)
+    frame = capture_frame(world, k, T_true, rng, spec)
+    factor = errors.depth_factor(np.random.default_rng([world.scene.camera.seed, seed, k, 0xB1A5]))
+    depth = frame.depth_m if factor == 1.0 else (frame.depth_m * np.float32(factor))
     return Capture(
         rgb=frame.rgb,
-        depth_m=frame.depth_m,
+        depth_m=depth,
         K=frame.intrinsics.K,
         depth_scale=DEPTH_SCALE,
         T_base_camera=T_base_camera,
@@ -132,6 +188,59 @@ def capture_station(
         part_base=world.part_mesh_in_base(k),
         markers_base=tuple(world.markers_in_base(k)),
         joint_path_to_capture=path,
+        T_base_camera_true=None if errors.mount_m == errors.mount_rad == 0.0 else T_true,
+        depth_scale_factor=factor,
+    )
+
+
+def marker_center(world: World, station: int | str, payload: str) -> F64:
+    """Centre (3,) of the code with ``payload`` in the station's base frame [m]."""
+    k = world.scene.station_index(station)
+    for m in world.markers_in_base(k):
+        if m.payload == payload:
+            return np.asarray(m.corners_cell.mean(axis=0))
+    known = ", ".join(repr(m.payload) for m in world.markers) or "none"
+    raise SimError(
+        f"scene {world.scene.name!r} has no code {payload!r} (its codes: {known})",
+        field="marker",
+    )
+
+
+def capture_marker(
+    scene: Scene | World | str | Path,
+    station: int | str,
+    payload: str,
+    *,
+    distance: float = 0.5,
+    seed: int = 0,
+    tool: str = "cw_probe",
+    errors: CaptureErrors = EXACT,
+    aim_sigma_m: float = 0.01,
+) -> Capture:
+    """A capture that images one code face-on from ``distance`` (the thesis's linking shot).
+
+    The view runs along the surface normal at the code's centre, upright, tilted or
+    rolled only where that view is not reachable or not free (see
+    :func:`sim.station_pose.reachable_camera_pose`). A cell aims at the code from where
+    its work-area capture showed it, not from the truth: the aim point and the stand-off
+    are off by a seeded ``aim_sigma_m`` (σ per axis [m]).
+
+    Raises:
+        SimError: If the scene has no such code, or no free view of it is reachable.
+    """
+    world = _as_world(scene)
+    k = world.scene.station_index(station)
+    aim = np.random.default_rng([world.scene.camera.seed, seed, k, 0xA1])
+    centre = marker_center(world, k, payload) + aim.normal(scale=aim_sigma_m, size=3)
+    return capture_station(
+        world,
+        k,
+        look_at=centre,
+        distance=distance + float(aim.normal(scale=aim_sigma_m)),
+        seed=seed,
+        tool=tool,
+        errors=errors,
+        view_first=True,
     )
 
 
@@ -177,6 +286,14 @@ def write_capture(capture: Capture, out_dir: str | Path) -> Path:
     (out / "truth" / "markers.json").write_text(
         json.dumps({"frame": "base", "markers": markers}, indent=2)
     )
+    T_true = (
+        capture.T_base_camera if capture.T_base_camera_true is None else capture.T_base_camera_true
+    )
+    truth_camera = {
+        "T_base_camera": T_true.tolist(),
+        "depth_scale_factor": capture.depth_scale_factor,
+    }
+    (out / "truth" / "camera.json").write_text(json.dumps(truth_camera, indent=2))
     return out
 
 
@@ -212,6 +329,11 @@ def read_capture(in_dir: str | Path) -> Capture:
             MarkerTruth(m["payload"], np.asarray(m["corners_base"], dtype=np.float64))
             for m in mj["markers"]
         )
+    T_true, factor = None, 1.0
+    if (d / "truth" / "camera.json").exists():
+        tj = json.loads((d / "truth" / "camera.json").read_text())
+        T_true = np.asarray(tj["T_base_camera"], dtype=np.float64)
+        factor = float(tj.get("depth_scale_factor", 1.0))
     scale = float(camera.depth_scale)
     path = camera.joint_path_to_capture
     return Capture(
@@ -227,6 +349,8 @@ def read_capture(in_dir: str | Path) -> Capture:
         part_base=part,
         markers_base=markers,
         joint_path_to_capture=None if path is None else np.asarray(path, dtype=np.float64),
+        T_base_camera_true=T_true,
+        depth_scale_factor=factor,
     )
 
 
@@ -238,10 +362,16 @@ def project_points(K: F64, T_base_camera: F64, points_base: F64) -> F64:
 
 
 __all__ = [
+    "CAPTURE_ERRORS",
     "DEPTH_SCALE",
+    "EXACT",
+    "REALISTIC",
     "Capture",
+    "CaptureErrors",
+    "capture_marker",
     "capture_station",
     "collision_environment",
+    "marker_center",
     "project_points",
     "read_capture",
     "write_capture",

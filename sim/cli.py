@@ -32,22 +32,56 @@ def capture(
         float | None, typer.Option("--distance", help="Camera stand-off from the target [m].")
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Noise seed.")] = 0,
+    marker: Annotated[
+        str | None,
+        typer.Option(
+            "--marker",
+            help="Image this code (payload) face-on instead (for stitching; --distance "
+            "defaults to 0.5 m, --look-at is not allowed).",
+        ),
+    ] = None,
+    errors: Annotated[
+        str,
+        typer.Option(
+            "--errors",
+            help="Calibration errors of the simulated camera: exact, or realistic (0.5 %% "
+            "depth-scale bias per capture, the camera mount 1 mm and 0.2° off its nominal "
+            "calibration; camera.json holds the nominal pose, truth/camera.json the true one).",
+        ),
+    ] = "exact",
 ) -> None:
     """Take a simulated D415 capture at a station and write it in the capture format."""
     import numpy as np
 
     from backend.core.errors import HullscanError
 
-    from .capture import capture_station, write_capture
+    from .capture import CAPTURE_ERRORS, capture_marker, capture_station, write_capture
 
+    if errors not in CAPTURE_ERRORS:
+        typer.echo(f"error: --errors must be one of {', '.join(CAPTURE_ERRORS)}", err=True)
+        raise typer.Exit(2)
+    if marker is not None and look_at is not None:
+        typer.echo("error: --marker and --look-at exclude each other", err=True)
+        raise typer.Exit(2)
     try:
-        cap = capture_station(
-            scene,
-            station,
-            look_at=None if look_at is None else np.asarray(look_at, dtype=np.float64),
-            distance=distance,
-            seed=seed,
-        )
+        if marker is not None:
+            cap = capture_marker(
+                scene,
+                station,
+                marker,
+                distance=0.5 if distance is None else distance,
+                seed=seed,
+                errors=CAPTURE_ERRORS[errors],
+            )
+        else:
+            cap = capture_station(
+                scene,
+                station,
+                look_at=None if look_at is None else np.asarray(look_at, dtype=np.float64),
+                distance=distance,
+                seed=seed,
+                errors=CAPTURE_ERRORS[errors],
+            )
     except HullscanError as exc:
         typer.echo(f"error: {exc.message}", err=True)
         raise typer.Exit(2) from None

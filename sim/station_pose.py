@@ -73,6 +73,7 @@ def reachable_camera_pose(
     *,
     q_ref: F64 = Q_REF,
     check: ConfigurationCheck | None = None,
+    view_first: bool = False,
 ) -> tuple[F64, F64, F64]:
     """A camera pose looking at a target that the UR10e reaches, with its configuration.
 
@@ -82,7 +83,10 @@ def reachable_camera_pose(
     taken in this order: elbow-up and well-conditioned (elbow and wrist at least 10° from
     their singularities), elbow-up, well-conditioned, the rest; then an image within 60°
     of upright (camera roll) before a sideways or inverted one; then the nearest to
-    ``q_ref``; then the earlier view.
+    ``q_ref``; then the earlier view. With ``view_first`` the view's order comes first
+    (face-on and upright before tilted or rolled, as a code shot for stitching wants:
+    views of one code from two stations then differ little, and a hand-eye error
+    cancels from their link), then the tier, then the distance to ``q_ref``.
 
     Args:
         target_base: Point (3,) to look at, base frame [m].
@@ -91,6 +95,7 @@ def reachable_camera_pose(
         T_flange_camera: Camera optical frame on the flange (4, 4).
         q_ref: Reference configuration for the choice among IK branches and wraps.
         check: Exact collision test (self, part and obstacles); None skips it.
+        view_first: Rank by the view before the configuration (see above).
 
     Returns:
         ``(T_base_camera, T_base_flange, q)`` with ``fk(q) · T_flange_camera == T_base_camera``
@@ -128,7 +133,11 @@ def reachable_camera_pose(
         up = elbow_up(sols)
         tier = np.where(up, 0, 2) + np.where(well, 0, 1)
         sideways = np.abs(rolls[view_i % len(rolls)]) > np.radians(60.0) + 1e-9
-        order = np.lexsort((view_i, np.linalg.norm(sols - ref, axis=1), sideways, tier))
+        dist = np.linalg.norm(sols - ref, axis=1)
+        if view_first:
+            order = np.lexsort((dist, tier, view_i))
+        else:
+            order = np.lexsort((view_i, dist, sideways, tier))
         for s in range(0, len(order), 16):  # checked in rank order, a few at a time
             idx = order[s : s + 16]
             free = np.ones(len(idx), dtype=bool) if check is None else check.free_many(sols[idx])
@@ -181,6 +190,7 @@ def capture_motion(
     distance: float | None,
     tool: str,
     with_path: bool = True,
+    view_first: bool = False,
 ) -> tuple[F64, F64, F64, F64 | None]:
     """A station capture's poses, configuration and the joint path from the home to it.
 
@@ -196,6 +206,8 @@ def capture_motion(
         distance: Camera stand-off [m]; None: the station's ``distance``.
         tool: Tool calibration name.
         with_path: Also plan the joint path from the home (else the path is None).
+        view_first: Prefer the face-on, upright view over a nearer configuration
+            (:func:`reachable_camera_pose`).
 
     Returns:
         ``(T_base_camera (4, 4), T_base_flange (4, 4), q (6,) [rad], path)``: path is the
@@ -218,7 +230,7 @@ def capture_motion(
     home = free_home(check, target)
     ref = home_configuration(target) if home is None else home
     T_cam, T_flange, q = reachable_camera_pose(
-        target, normal, dist, cal.T_flange_camera, q_ref=ref, check=check
+        target, normal, dist, cal.T_flange_camera, q_ref=ref, check=check, view_first=view_first
     )
     if not with_path:
         return T_cam, T_flange, q, None

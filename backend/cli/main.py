@@ -14,6 +14,7 @@ from . import plan as plan_cli
 from . import robot as robot_cli
 from . import scan as scan_cli
 from . import serve as serve_cli
+from . import stitch as stitch_cli
 from . import worker as worker_cli
 
 app = typer.Typer(
@@ -31,6 +32,7 @@ serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)
 scan_cli.register(app)
+stitch_cli.register(app)
 
 
 def _add_sim() -> None:

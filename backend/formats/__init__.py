@@ -1,8 +1,8 @@
 """Document models of the files hullscan reads and writes, one per format.
 
 ``plan.json`` (:class:`PlanDocument`, version 2, and :class:`WaypointPlanDocument`,
-version 1), ``roi.json`` (:class:`RoiDocument`) and a capture's ``camera.json``
-(:class:`CameraDocument`). Every writer and reader goes through these models; they import
+version 1), ``roi.json`` (:class:`RoiDocument`), a capture's ``camera.json``
+(:class:`CameraDocument`) and ``stitch.json`` (:class:`StitchDocument`). Every writer and reader goes through these models; they import
 no algorithm. ``python -m backend.formats`` writes their JSON Schemas into ``docs/schemas/``.
 """
 
@@ -19,3 +19,8 @@ from .plan import is_plan_v2 as is_plan_v2
 from .roi import RoiDocument as RoiDocument
 from .schemas import SCHEMAS as SCHEMAS
 from .schemas import write_schemas as write_schemas
+from .stitch import STITCH_FORMAT as STITCH_FORMAT
+from .stitch import StitchDocument as StitchDocument
+from .stitch import StitchLink as StitchLink
+from .stitch import StitchStation as StitchStation
+from .stitch import StitchUnlinked as StitchUnlinked

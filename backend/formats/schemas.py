@@ -11,12 +11,14 @@ from pydantic import BaseModel
 from .camera import CameraDocument
 from .plan import PlanDocument, WaypointPlanDocument
 from .roi import RoiDocument
+from .stitch import StitchDocument
 
 SCHEMAS: dict[str, type[BaseModel]] = {
     "plan.schema.json": PlanDocument,
     "plan-v1.schema.json": WaypointPlanDocument,
     "roi.schema.json": RoiDocument,
     "camera.schema.json": CameraDocument,
+    "stitch.schema.json": StitchDocument,
 }
 """File name in ``docs/schemas/`` → the model it is generated from."""
 

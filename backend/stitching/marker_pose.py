@@ -20,8 +20,10 @@ Two estimators:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from backend.core.arrays import F64
 
@@ -141,7 +143,9 @@ def _plane_normal(corners_px: F64, depth_m: F64, K: F64) -> F64:
     return normal if normal[2] > 0 else -normal
 
 
-def pose_plane(corners_px: F64, depth_m: F64, K: F64, size_m: float) -> MarkerPose:
+def pose_plane(
+    corners_px: F64, depth_m: NDArray[np.floating[Any]], K: F64, size_m: float
+) -> MarkerPose:
     """The code's pose from the depth plane's normal, the corners and the code size.
 
     Args:
