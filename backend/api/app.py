@@ -11,6 +11,7 @@ from backend import __version__
 from backend.core.settings import Settings, get_settings
 
 from .deps import Services
+from .middleware import BodyLimitMiddleware, RequestIdMiddleware
 from .problems import install_problem_handlers
 from .routes import health
 
@@ -57,6 +58,9 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
         lifespan=lifespan,
     )
     install_problem_handlers(app)
+    # Added last = outermost: the id exists before the body limit can answer.
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_json_body_bytes)
+    app.add_middleware(RequestIdMiddleware)
     app.include_router(health.router)
     _include_resource_routers(app)
     _mount_operator_pages(app)

@@ -1,4 +1,4 @@
-"""Dependency aliases shared by the routers (``SessionDep``, ``ServicesDep``, ``WriteAuth``)."""
+"""Dependency and parameter aliases shared by the routers (``SessionDep``, ``IdPath`` ...)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,15 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Query, Request, status
+from fastapi import Depends, HTTPException, Path, Query, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
 from backend.jobs import JobBackend
 from backend.storage import ArtifactStore
+
+from .schemas import IdStr
 
 
 @dataclass
@@ -53,6 +55,11 @@ MAX_OFFSET = 2**63 - 1
 OffsetQuery = Annotated[
     int, Query(ge=0, le=MAX_OFFSET, description="Rows to skip (at most 2^63 − 1).")
 ]
+
+IdPath = Annotated[IdStr, Path(description="A row id (32 hex characters).")]
+"""A row id in the path: a 422, not a database error, for NUL or more than 32 characters."""
+IdQuery = Annotated[IdStr | None, Query(description="Only rows of this id.")]
+"""An optional filter by a row id."""
 
 _bearer = HTTPBearer(auto_error=False)
 

@@ -27,6 +27,12 @@ class Settings(BaseSettings):
         None, description="Artifact store; default <data_dir>/artifacts."
     )
     max_upload_bytes: int = Field(512 * 1024 * 1024, gt=0, description="Largest artifact accepted.")
+    max_json_body_bytes: int = Field(
+        1024 * 1024,
+        gt=0,
+        description="Largest request body that is not a multipart upload (JSON) [bytes]; "
+        "larger ones are a 413 before they are parsed.",
+    )
 
     job_backend: Literal["inline", "dramatiq"] = Field(
         "inline",

@@ -11,6 +11,8 @@ from fastapi.responses import StreamingResponse
 
 from backend.api.deps import ServicesDep, SessionDep, WriteAuth
 from backend.api.schemas.captures import ArtifactPublic
+from backend.api.schemas.constraints import column_length, text_problem
+from backend.core.errors import InvalidInputError
 from backend.db import crud
 from backend.storage import validate_digest
 
@@ -50,18 +52,41 @@ def content_disposition(media_type: str, name: str | None) -> str:
     return header
 
 
+MEDIA_TYPE_LENGTH = column_length("artifacts", "media_type")
+NAME_LENGTH = column_length("artifacts", "original_name")
+
+
+def upload_labels(file: UploadFile) -> tuple[str, str | None]:
+    """The upload's media type and name as stored: the name's last :data:`NAME_LENGTH`
+    characters; checked before any byte is stored, so a bad label leaves no file behind.
+
+    Raises:
+        InvalidInputError: The media type is longer than its column, or either holds
+            text the databases cannot store (NUL).
+    """
+    media_type = file.content_type or "application/octet-stream"
+    if len(media_type) > MEDIA_TYPE_LENGTH:
+        raise InvalidInputError(
+            f"the file's content type is {len(media_type)} characters long; "
+            f"at most {MEDIA_TYPE_LENGTH} are allowed",
+            field="file.content_type",
+        )
+    name = file.filename[-NAME_LENGTH:] if file.filename else None
+    for label, value in (("content_type", media_type), ("filename", name)):
+        problem = text_problem(value) if value else None
+        if problem is not None:
+            raise InvalidInputError(f"the file's {label} {problem}", field=f"file.{label}")
+    return media_type, name
+
+
 @router.post("", status_code=201, dependencies=[WriteAuth])
 def upload_artifact(
     services: ServicesDep, session: SessionDep, file: Annotated[UploadFile, File()]
 ) -> ArtifactPublic:
     """Store a blob (streamed, size-limited); uploading the same bytes again is a no-op."""
+    media_type, name = upload_labels(file)
     info = services.store.put_stream(file.file, max_bytes=services.settings.max_upload_bytes)
-    row = crud.register_artifact(
-        session,
-        info=info,
-        media_type=file.content_type or "application/octet-stream",
-        original_name=(file.filename or None) and file.filename[-255:],
-    )
+    row = crud.register_artifact(session, info=info, media_type=media_type, original_name=name)
     session.commit()
     return ArtifactPublic.model_validate(row)
 

@@ -9,7 +9,8 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, UploadFile
 from fastapi.responses import Response
 
-from backend.api.deps import OffsetQuery, ServicesDep, SessionDep, WriteAuth
+from backend.api.deps import IdPath, IdQuery, OffsetQuery, ServicesDep, SessionDep, WriteAuth
+from backend.api.schemas import IdStr
 from backend.api.schemas.captures import CapturePublic, CapturesPublic, SimulatedCaptureCreate
 from backend.db import crud
 from backend.jobs import capture_files, save_capture_files
@@ -40,9 +41,9 @@ def upload_capture(
     rgb: Annotated[UploadFile, File(description="rgb.png: 8-bit RGB")],
     depth: Annotated[UploadFile, File(description="depth.png: 16-bit depth units")],
     camera: Annotated[UploadFile, File(description="camera.json")],
-    part_id: Annotated[str | None, Form()] = None,
-    session_id: Annotated[str | None, Form()] = None,
-    station_id: Annotated[str | None, Form()] = None,
+    part_id: Annotated[IdStr | None, Form()] = None,
+    session_id: Annotated[IdStr | None, Form()] = None,
+    station_id: Annotated[IdStr | None, Form()] = None,
 ) -> CapturePublic:
     """Upload a capture in the format of docs/capture-format.md (multipart).
 
@@ -88,8 +89,8 @@ def simulate_capture(
 @router.get("")
 def list_captures(
     session: SessionDep,
-    part_id: str | None = None,
-    session_id: str | None = None,
+    part_id: IdQuery = None,
+    session_id: IdQuery = None,
     offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> CapturesPublic:
@@ -100,12 +101,12 @@ def list_captures(
 
 
 @router.get("/{capture_id}")
-def get_capture(capture_id: str, session: SessionDep) -> CapturePublic:
+def get_capture(capture_id: IdPath, session: SessionDep) -> CapturePublic:
     return CapturePublic.model_validate(crud.get_capture(session, capture_id=capture_id))
 
 
 @router.get("/{capture_id}/files.zip", response_class=Response)
-def download_capture(capture_id: str, services: ServicesDep, session: SessionDep) -> Response:
+def download_capture(capture_id: IdPath, services: ServicesDep, session: SessionDep) -> Response:
     """The capture in the capture format, zipped (rgb.png, depth.png, camera.json)."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:

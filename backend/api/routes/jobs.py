@@ -10,7 +10,17 @@ from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, s
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from backend.api.deps import OffsetQuery, Services, ServicesDep, SessionDep, WriteAuth
+from backend.api.deps import (
+    IdPath,
+    IdQuery,
+    OffsetQuery,
+    Services,
+    ServicesDep,
+    SessionDep,
+    WriteAuth,
+)
+from backend.api.schemas import SafeStr
+from backend.api.schemas.constraints import column_length
 from backend.api.schemas.jobs import (
     JobCreate,
     JobKindPublic,
@@ -46,8 +56,8 @@ def create_job(body: JobCreate, session: SessionDep, services: ServicesDep) -> J
 def read_jobs(
     session: SessionDep,
     state: Annotated[list[JobState] | None, Query()] = None,
-    kind: str | None = None,
-    part_id: str | None = None,
+    kind: Annotated[SafeStr | None, Query(max_length=column_length("jobs", "kind"))] = None,
+    part_id: IdQuery = None,
     limit: Annotated[int, Query(ge=1, le=service.MAX_LIST_LIMIT)] = 100,
     offset: OffsetQuery = 0,
 ) -> JobsPublic:
@@ -74,13 +84,13 @@ def read_job_kinds() -> JobKindsPublic:
 
 
 @router.get("/{job_id}")
-def read_job(job_id: str, session: SessionDep) -> JobPublic:
+def read_job(job_id: IdPath, session: SessionDep) -> JobPublic:
     """One job."""
     return JobPublic.model_validate(service.get_job(session, job_id=job_id))
 
 
 @router.post("/{job_id}/cancel", dependencies=[WriteAuth])
-def cancel_job(job_id: str, session: SessionDep, services: ServicesDep) -> JobPublic:
+def cancel_job(job_id: IdPath, session: SessionDep, services: ServicesDep) -> JobPublic:
     """Cancel a queued job now, or ask a running one to stop (409 once it finished)."""
     job = service.request_cancel(session, job_id=job_id)
     services.jobs.events.publish(state_event(job))
@@ -127,7 +137,7 @@ async def job_event_stream(services: Services, job_id: str) -> AsyncIterator[Eve
     response_class=StreamingResponse,
     responses={200: {"content": {"text/event-stream": {}}}},
 )
-async def job_events(job_id: str, request: Request, services: ServicesDep) -> StreamingResponse:
+async def job_events(job_id: IdPath, request: Request, services: ServicesDep) -> StreamingResponse:
     """Server-Sent Events: ``event: state|progress|telemetry`` with a JSON ``data`` line."""
     await run_in_threadpool(_snapshot, services, job_id)  # 404 before the stream starts
 
@@ -147,7 +157,7 @@ async def job_events(job_id: str, request: Request, services: ServicesDep) -> St
 
 
 @router.websocket("/{job_id}/ws")
-async def job_events_ws(websocket: WebSocket, job_id: str) -> None:
+async def job_events_ws(websocket: WebSocket, job_id: IdPath) -> None:
     """The same events as ``/events``, one JSON text message each; closes after the final state."""
     services: Services = websocket.app.state.services
     await websocket.accept()

@@ -6,8 +6,10 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from backend.api.deps import OffsetQuery, SessionDep, WriteAuth
+from backend.api.deps import IdPath, OffsetQuery, SessionDep, WriteAuth
+from backend.api.schemas import SafeStr
 from backend.api.schemas.parts import (
+    PAYLOAD_LENGTH,
     HistoryEntryPublic,
     MarkerCreate,
     MarkerPublic,
@@ -19,6 +21,8 @@ from backend.api.schemas.parts import (
 from backend.db import Part, crud
 
 router = APIRouter(prefix="/parts", tags=["parts"])
+
+PayloadQuery = Annotated[SafeStr, Query(min_length=1, max_length=PAYLOAD_LENGTH)]
 
 
 def _history(session: SessionDep, part: Part) -> PartHistoryPublic:
@@ -44,7 +48,10 @@ def create_part(body: PartCreate, session: SessionDep) -> PartPublic:
 @router.get("")
 def list_parts(
     session: SessionDep,
-    q: Annotated[str | None, Query(description="Substring of the name or a QR payload.")] = None,
+    q: Annotated[
+        SafeStr | None,
+        Query(max_length=PAYLOAD_LENGTH, description="Substring of the name or a QR payload."),
+    ] = None,
     offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> PartsPublic:
@@ -54,34 +61,30 @@ def list_parts(
 
 
 @router.get("/by-qr")
-def get_part_by_qr(
-    session: SessionDep, payload: Annotated[str, Query(min_length=1, max_length=512)]
-) -> PartPublic:
+def get_part_by_qr(session: SessionDep, payload: PayloadQuery) -> PartPublic:
     """The part carrying the QR code ``payload`` (exact match)."""
     return PartPublic.model_validate(crud.get_part_by_payload(session, payload=payload))
 
 
 @router.get("/by-qr/history")
-def get_history_by_qr(
-    session: SessionDep, payload: Annotated[str, Query(min_length=1, max_length=512)]
-) -> PartHistoryPublic:
+def get_history_by_qr(session: SessionDep, payload: PayloadQuery) -> PartHistoryPublic:
     """A part's history (sessions, captures, plans, scans, C-scans, twins) by a QR payload."""
     return _history(session, crud.get_part_by_payload(session, payload=payload))
 
 
 @router.get("/{part_id}")
-def get_part(part_id: str, session: SessionDep) -> PartPublic:
+def get_part(part_id: IdPath, session: SessionDep) -> PartPublic:
     return PartPublic.model_validate(crud.get_part(session, part_id=part_id))
 
 
 @router.get("/{part_id}/history")
-def get_history(part_id: str, session: SessionDep) -> PartHistoryPublic:
+def get_history(part_id: IdPath, session: SessionDep) -> PartHistoryPublic:
     """Everything recorded about the part, in time order."""
     return _history(session, crud.get_part(session, part_id=part_id))
 
 
 @router.post("/{part_id}/markers", status_code=201, dependencies=[WriteAuth])
-def add_marker(part_id: str, body: MarkerCreate, session: SessionDep) -> MarkerPublic:
+def add_marker(part_id: IdPath, body: MarkerCreate, session: SessionDep) -> MarkerPublic:
     """Stick another QR marker on the part."""
     marker = crud.add_marker(
         session, part_id=part_id, payload=body.payload, label=body.label, size_m=body.size_m

@@ -5,7 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
+
+from .constraints import MAX_INT64, IdStr, SafeStr, column_length
 
 
 class MarkerDetectionPublic(BaseModel):
@@ -51,15 +53,19 @@ class CapturesPublic(BaseModel):
 class SimulatedCaptureCreate(BaseModel):
     """Ask the simulated cell for a capture (runs as a ``sim.capture`` job)."""
 
-    scene: str = Field(min_length=1, description="Built-in scene name or a scene file path.")
-    station: int = Field(0, ge=0)
-    look_at: list[float] | None = Field(
+    scene: SafeStr = Field(
+        min_length=1,
+        max_length=column_length("captures", "scene"),
+        description="Built-in scene name or a scene file path.",
+    )
+    station: int = Field(0, ge=0, le=2**31 - 1)
+    look_at: list[FiniteFloat] | None = Field(
         None, min_length=3, max_length=3, description="Target in the station's base frame [m]."
     )
     distance: float | None = Field(None, gt=0.25, le=3.0, description="Stand-off [m].")
-    seed: int = 0
-    part_id: str | None = None
-    session_id: str | None = None
+    seed: int = Field(0, ge=0, le=MAX_INT64)
+    part_id: IdStr | None = None
+    session_id: IdStr | None = None
 
 
 class ArtifactPublic(BaseModel):

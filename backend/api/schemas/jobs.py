@@ -9,16 +9,37 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from backend.db import JobState
 
+from .constraints import (
+    MAX_PARAMS_BYTES,
+    MAX_PARAMS_DEPTH,
+    IdStr,
+    JsonParams,
+    SafeStr,
+    column_length,
+)
+
+MAX_TIMEOUT_S = 7 * 24 * 3600.0
+"""Longest wall-clock limit a job may ask for, in [s] (a week)."""
+
 
 class JobCreate(BaseModel):
     """Body of ``POST /api/v1/jobs``."""
 
     model_config = ConfigDict(extra="forbid")
 
-    kind: str = Field(..., min_length=1, max_length=64, examples=["selftest.sleep"])
-    params: dict[str, Any] = Field(default_factory=dict, examples=[{"seconds": 2, "steps": 10}])
-    part_id: str | None = Field(None, max_length=32)
-    timeout_s: float | None = Field(None, gt=0, description="Wall-clock limit in [s].")
+    kind: SafeStr = Field(
+        ..., min_length=1, max_length=column_length("jobs", "kind"), examples=["selftest.sleep"]
+    )
+    params: JsonParams = Field(
+        default_factory=dict,
+        examples=[{"seconds": 2, "steps": 10}],
+        description=f"The kind's params: finite numbers only, at most {MAX_PARAMS_BYTES} bytes "
+        f"as JSON, nested at most {MAX_PARAMS_DEPTH} deep.",
+    )
+    part_id: IdStr | None = None
+    timeout_s: float | None = Field(
+        None, gt=0, le=MAX_TIMEOUT_S, allow_inf_nan=False, description="Wall-clock limit in [s]."
+    )
 
 
 class JobPublic(BaseModel):

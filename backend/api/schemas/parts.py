@@ -7,10 +7,19 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .constraints import MAX_TEXT_LENGTH, SafeStr, column_length
+
+PAYLOAD_LENGTH = column_length("qr_markers", "payload")
+"""Longest QR payload [characters]: its column's."""
+MAX_MARKERS = 100
+"""Most markers registered with one part in one request."""
+
 
 class MarkerCreate(BaseModel):
-    payload: str = Field(min_length=1, max_length=512, description="Decoded QR text.")
-    label: str | None = Field(None, max_length=200)
+    payload: SafeStr = Field(
+        min_length=1, max_length=PAYLOAD_LENGTH, description="Decoded QR text."
+    )
+    label: SafeStr | None = Field(None, max_length=column_length("qr_markers", "label"))
     size_m: float | None = Field(None, gt=0, le=2.0, description="Printed code side [m].")
 
 
@@ -24,9 +33,9 @@ class MarkerPublic(BaseModel):
 
 
 class PartCreate(BaseModel):
-    name: str = Field(min_length=1, max_length=200)
-    description: str | None = None
-    markers: list[MarkerCreate] = Field(default_factory=list)
+    name: SafeStr = Field(min_length=1, max_length=column_length("parts", "name"))
+    description: SafeStr | None = Field(None, max_length=MAX_TEXT_LENGTH)
+    markers: list[MarkerCreate] = Field(default_factory=list, max_length=MAX_MARKERS)
 
 
 class PartPublic(BaseModel):
