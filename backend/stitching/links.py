@@ -170,11 +170,34 @@ def best_sightings(
     return best
 
 
-def link_sigma(method: Method, range_m: float) -> tuple[float, float]:
-    """Expected (position [m], rotation [rad]) error of a link whose farther sighting is at ``range_m``."""
+HAND_EYE_SIGMA = (0.001, float(np.radians(0.2)))
+"""Accuracy of the camera's hand-eye calibration: (position [m], rotation [rad])."""
+
+
+def link_sigma(
+    method: Method, range_m: float, T_cam_a_cam_b: F64 | None = None
+) -> tuple[float, float]:
+    """Expected (position [m], rotation [rad]) error of a link.
+
+    Args:
+        method: How the link was estimated.
+        range_m: The farther sighting's range [m].
+        T_cam_a_cam_b: The motion between the two shots' cameras (4, 4). A hand-eye error
+            E enters the link as ``E · M · inv(E)`` against ``M``: it cancels for two shots
+            from the same camera pose and grows with ``2 sin(Δ/2)`` of their relative
+            rotation Δ (and with the rotation error times the distance between them).
+    """
     st, sr = LINK_SIGMA[method]
     q = max(range_m, 0.2) / 0.5
-    return st * q * q, sr * q
+    st, sr = st * q * q, sr * q
+    if T_cam_a_cam_b is not None:
+        R = T_cam_a_cam_b[:3, :3]
+        chord = 2.0 * np.sin(0.5 * np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+        he_t, he_r = HAND_EYE_SIGMA
+        lever = float(np.linalg.norm(T_cam_a_cam_b[:3, 3]))
+        st = float(np.hypot(st, np.hypot(chord * he_t, lever * he_r)))
+        sr = float(np.hypot(sr, chord * he_r))
+    return st, sr
 
 
 def _pose_link(
@@ -238,13 +261,19 @@ def station_links(
                         "(too little depth on it, or seen edge-on)"
                     )
                     continue
-            st, sr = link_sigma(method, rng if np.isfinite(rng) else 1.0)
+            M = (
+                invert_T(captures[sa.capture].T_base_camera)
+                @ T
+                @ captures[sb.capture].T_base_camera
+            )
+            st, sr = link_sigma(method, rng if np.isfinite(rng) else 1.0, M)
             links.append(Link(a, b, payload, method, T, st, sr, ssim, rng))
     return links, notes
 
 
 __all__ = [
     "BEST",
+    "HAND_EYE_SIGMA",
     "LINK_SIGMA",
     "METHODS",
     "Link",

@@ -135,3 +135,17 @@ def test_the_document_refuses_what_is_not_a_rigid_transform() -> None:
     twice = {**good, "stations": good["stations"] * 2}
     with pytest.raises(ValueError, match="once"):
         StitchDocument.model_validate(twice)
+
+
+def test_a_links_sigma_grows_with_the_turn_between_its_two_shots() -> None:
+    from backend.stitching.links import HAND_EYE_SIGMA, LINK_SIGMA, link_sigma
+
+    base = LINK_SIGMA["plane"]
+    assert link_sigma("plane", 0.5) == pytest.approx(base)
+    assert link_sigma("plane", 1.0) == pytest.approx((4 * base[0], 2 * base[1]))
+    assert link_sigma("plane", 0.5, np.eye(4)) == pytest.approx(base)
+    turned = np.eye(4)
+    turned[:3, :3] = so3_exp(np.array([0.0, 0.0, np.pi]))  # a half turn: chord 2
+    st, sr = link_sigma("plane", 0.5, turned)
+    assert sr == pytest.approx(np.hypot(base[1], 2 * HAND_EYE_SIGMA[1]))
+    assert st == pytest.approx(np.hypot(base[0], 2 * HAND_EYE_SIGMA[0]))
