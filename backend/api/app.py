@@ -68,9 +68,9 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
 
 
 def _include_resource_routers(app: FastAPI) -> None:
-    from .routes import artifacts, captures, jobs, parts, sim
+    from .routes import artifacts, captures, jobs, parts, sessions, sim
 
-    for module in (parts, captures, jobs, artifacts, sim):
+    for module in (parts, sessions, captures, jobs, artifacts, sim):
         app.include_router(module.router, prefix="/api/v1")
 
 
