@@ -10,8 +10,9 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``stitch`` command to the root app."""
+    """Add the ``stitch`` and ``hull-twin`` commands to the root app."""
     app.command("stitch")(stitch)
+    app.command("hull-twin")(hull_twin)
 
 
 def stitch(
@@ -94,3 +95,66 @@ def stitch(
         typer.echo(f"  unlinked: stations {', '.join(u.stations)}: {u.reason}")
     for note in doc.notes:
         typer.echo(f"  note: {note}")
+
+
+def hull_twin(
+    stitch_json: Annotated[Path, typer.Option("--stitch", help="stitch.json of the stations.")],
+    scan: Annotated[
+        list[str],
+        typer.Option("--scan", help="STATION=DIR: a station's scan folder (repeat)."),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Folder for hull_twin.ply/.glb/.json.")],
+) -> None:
+    """Merge the stations' scan twins into one hull twin in stitch.json's reference frame."""
+    import numpy as np
+    from pydantic import ValidationError
+
+    from backend.core.errors import HullscanError
+    from backend.formats import StitchDocument, first_error
+    from backend.reconstruction import StationTwin, load_twin, merge_twins
+
+    try:
+        doc = StitchDocument.model_validate_json(stitch_json.read_bytes())
+    except OSError as exc:
+        typer.echo(f"error: cannot read {stitch_json}: {exc.strerror}", err=True)
+        raise typer.Exit(2) from None
+    except ValidationError as exc:
+        where, msg = first_error(exc)
+        typer.echo(f"error: {stitch_json}: {where}: {msg}", err=True)
+        raise typer.Exit(2) from None
+    placed = {s.station: np.asarray(s.T_ref_base, dtype=np.float64) for s in doc.stations}
+    twins = []
+    try:
+        for item in scan:
+            name, sep, folder = item.partition("=")
+            if not sep or not name or not folder:
+                typer.echo(f"error: --scan takes STATION=DIR, got {item!r}", err=True)
+                raise typer.Exit(2)
+            if name not in placed:
+                known = ", ".join(sorted(placed))
+                typer.echo(
+                    f"error: station {name!r} is not placed in {stitch_json} (placed: {known})",
+                    err=True,
+                )
+                raise typer.Exit(2)
+            twins.append(StationTwin(name, load_twin(Path(folder) / "twin.ply"), placed[name]))
+        hull = merge_twins(twins)
+    except HullscanError as exc:
+        typer.echo(f"error: {exc.message}", err=True)
+        raise typer.Exit(2) from None
+    ply, glb = hull.twin.export(out, stem="hull_twin")
+    summary = {
+        "reference": doc.reference,
+        "stations": hull.stations,
+        "area_m2": hull.area_m2,
+        "overlap_m2": hull.overlap_m2,
+        "vertices": len(hull.twin.mesh.vertices),
+        "triangles": len(hull.twin.mesh.faces),
+    }
+    (out / "hull_twin.json").write_text(json.dumps(summary, indent=2))
+    a = hull.area_m2
+    typer.echo(
+        f"wrote {ply} and {glb}: {len(hull.stations)} stations, {a['total']:.3f} m², "
+        f"{a['scanned']:.3f} m² scanned, {a['unscanned']:.3f} m² not scanned, "
+        f"{hull.overlap_m2:.3f} m² scanned twice"
+    )

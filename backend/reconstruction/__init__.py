@@ -3,6 +3,10 @@
 from .errors import ReconstructionError as ReconstructionError
 from .heatmap import render_heatmap as render_heatmap
 from .heatmap import write_heatmap_png as write_heatmap_png
+from .hull_twin import HullTwin as HullTwin
+from .hull_twin import StationTwin as StationTwin
+from .hull_twin import load_twin as load_twin
+from .hull_twin import merge_twins as merge_twins
 from .scan_dir import ScanOutputs as ScanOutputs
 from .scan_dir import write_scan_dir as write_scan_dir
 from .surface_map import SurfaceFrame as SurfaceFrame
