@@ -61,6 +61,7 @@ def hull_section(trials: int, seed: int) -> dict[str, Any]:
     world = build_world(load_scene("hull_section"))
     methods = ("plane", "thesis", "pnp")
     links: dict[str, list[tuple[float, float]]] = {m: [] for m in methods}
+    at_code: dict[str, list[float]] = {m: [] for m in methods}
     stations: dict[str, list[tuple[float, float]]] = {m: [] for m in methods}
     ssim: list[float] = []
     t_capture, t_stitch = 0.0, {m: 0.0 for m in methods}
@@ -87,6 +88,9 @@ def hull_section(trials: int, seed: int) -> dict[str, Any]:
             for link in r.links:
                 truth = world.T_base_cell(int(link.a)) @ invert_T(world.T_base_cell(int(link.b)))
                 links[m].append(_errors(link.T_a_b, truth))
+                if link.code_b is not None:
+                    p = np.append(link.code_b, 1.0)
+                    at_code[m].append(float(np.linalg.norm((link.T_a_b - truth) @ p)))
                 if link.ssim is not None:
                     ssim.append(link.ssim)
             for st, T in r.graph.T_ref_base.items():
@@ -99,6 +103,7 @@ def hull_section(trials: int, seed: int) -> dict[str, Any]:
         a, b = np.asarray(links[m]), np.asarray(stations[m])
         out[m] = {
             "link_mm": _pct(list(a[:, 0])),
+            "link_mm_at_code": _pct(at_code[m]),
             "link_mrad": _pct(list(a[:, 1])),
             "station_mm": _pct(list(b[:, 0])),
             "station_mrad": _pct(list(b[:, 1])),

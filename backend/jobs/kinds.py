@@ -17,6 +17,7 @@ KIND_MODULES: tuple[str, ...] = (
     "backend.jobs.kinds_plan",
     "backend.jobs.kinds_scan",
     "backend.jobs.kinds_stitch",
+    "backend.jobs.kinds_hull",
 )
 """Dotted module names imported by :func:`load_kinds`."""
 

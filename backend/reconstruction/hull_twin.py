@@ -67,7 +67,7 @@ class HullTwin:
 
 def load_twin(path: str | Path) -> Twin:
     """A twin written by :meth:`Twin.export` (``twin.ply`` with its vertex layers)."""
-    mesh = trimesh.load_mesh(Path(path), process=False)
+    mesh = trimesh.load_mesh(Path(path), file_type="ply", process=False)
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ReconstructionError(f"{path} holds no triangle mesh")
     layers: dict[str, F64] = {}

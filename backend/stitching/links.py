@@ -41,7 +41,7 @@ LINK_SIGMA: dict[Method, tuple[float, float]] = {
     "pnp": (0.003, 0.008),
     "thesis": (0.0025, 0.005),
 }
-"""Expected error of one link at 0.5 m per method: (position [m], rotation [rad]).
+"""Expected error of one link at 0.5 m per method: (position at the code [m], rotation [rad]).
 
 At range r the position error grows as (r / 0.5 m)² and the rotation error as r / 0.5 m
 (depth noise grows with r², a code's image shrinks with r). The plane figures are those of
@@ -103,6 +103,8 @@ class Link:
         sigma_r_rad: Expected rotation error [rad].
         ssim: The homography's SSIM (``thesis`` only, else None).
         range_m: The larger of the two sightings' ranges [m].
+        code_b: (3,) the code's centre in base b's frame [m], where the link's errors
+            are stated (``sigma_t_m`` is the position error there); None: at b's origin.
     """
 
     a: str
@@ -114,6 +116,7 @@ class Link:
     sigma_r_rad: float
     ssim: float | None
     range_m: float
+    code_b: F64 | None = None
 
 
 def sightings(
@@ -210,6 +213,14 @@ def _pose_link(
     return A @ invert_T(B)
 
 
+def _code_centre(captures: Sequence[StationCapture], s: Sighting) -> F64 | None:
+    """The code's centre in its station's base frame, from its pose (None without one)."""
+    if s.pose is None:
+        return None
+    T = captures[s.capture].T_base_camera @ s.pose.T_camera_marker
+    return np.asarray(T[:3, 3], dtype=np.float64)
+
+
 def _feature_link(
     captures: Sequence[StationCapture], sa: Sighting, sb: Sighting
 ) -> tuple[F64, float]:
@@ -267,7 +278,8 @@ def station_links(
                 @ captures[sb.capture].T_base_camera
             )
             st, sr = link_sigma(method, rng if np.isfinite(rng) else 1.0, M)
-            links.append(Link(a, b, payload, method, T, st, sr, ssim, rng))
+            code_b = _code_centre(captures, sb)
+            links.append(Link(a, b, payload, method, T, st, sr, ssim, rng, code_b))
     return links, notes
 
 

@@ -55,6 +55,25 @@ class FrameGraph:
     tree_links: list[Link]
 
 
+def link_covariance(link: Link) -> F64:
+    """(6, 6) covariance of a link in gtsam's tangent space at base b ([rotation, position]).
+
+    The link's σ are stated at the code (``code_b``): there the errors of position and
+    rotation are independent; at b's origin the rotation error moves the position by the
+    lever from the code, which the adjoint of the code's pose carries over.
+    """
+    import gtsam
+
+    sr, st = link.sigma_r_rad, link.sigma_t_m
+    cov = np.diag([sr * sr] * 3 + [st * st] * 3)
+    if link.code_b is None:
+        return cov
+    T_b_code = np.eye(4)
+    T_b_code[:3, 3] = link.code_b
+    ad = np.asarray(gtsam.Pose3(T_b_code).AdjointMap())
+    return np.asarray(ad @ cov @ ad.T)
+
+
 def edge_cost(link: Link) -> float:
     """Variance [m²] a link adds at ``LEVER_M``."""
     return link.sigma_t_m**2 + (LEVER_M * link.sigma_r_rad) ** 2
@@ -135,8 +154,7 @@ def optimise(
     for link in links:
         if link.a not in keys or link.b not in keys:
             continue
-        sr, st = link.sigma_r_rad, link.sigma_t_m
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sr, sr, sr, st, st, st]))
+        noise = gtsam.noiseModel.Gaussian.Covariance(link_covariance(link))
         robust = gtsam.noiseModel.Robust.Create(kernel, noise)
         graph.add(
             gtsam.BetweenFactorPose3(keys[link.a], keys[link.b], gtsam.Pose3(link.T_a_b), robust)
@@ -186,6 +204,7 @@ __all__ = [
     "central_station",
     "components",
     "edge_cost",
+    "link_covariance",
     "optimise",
     "solve",
     "spanning_tree",
