@@ -9,11 +9,10 @@ import pytest
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.db import crud
-from backend.formats import StitchDocument
 from backend.jobs.kinds_hull import HullTwinParams, hull_twin_job
 from backend.reconstruction import ReconstructionError, load_twin
 from backend.storage import ArtifactStore
-from tests.reconstruction.test_hull_twin import _station
+from tests.reconstruction.test_hull_twin import _station, stitch_doc
 
 from .test_stitch_job import _context
 
@@ -32,22 +31,7 @@ def test_the_session_twins_merge_into_a_hull_twin(
     parts = [_station("0", 0.0, 0.3, 0.3, rng), _station("1", 0.25, 0.55, 0.55, rng)]
     with factory() as session:
         insp = crud.create_session(session)
-        doc = StitchDocument(
-            reference="0",
-            method="plane",
-            optimiser="pose_graph",
-            stations=[
-                {
-                    "station": p.station,
-                    "T_ref_base": p.T_ref_base.tolist(),
-                    "sigma_t_m": 0.0,
-                    "sigma_r_rad": 0.0,
-                }
-                for p in parts
-            ],
-            links=[],
-            unlinked=[],
-        )
+        doc = stitch_doc(parts)
         digest = _put(session, store, doc.model_dump_json().encode(), "application/json")
         crud.create_stitch_result(session, session_id=insp.id, artifact_digest=digest)
         for p in parts:

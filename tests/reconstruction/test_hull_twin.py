@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from backend.core.transforms import invert_T, so3_exp, transform_points
+from backend.formats import StitchDocument, StitchStation
 from backend.reconstruction import ReconstructionError
 from backend.reconstruction.hull_twin import StationTwin, load_twin, merge_twins
 from backend.reconstruction.twin import Twin, distance_to_mesh
@@ -41,6 +42,23 @@ def _station(name: str, x0: float, x1: float, scanned_to: float, rng: np.random.
     layers = {"scanned": scanned, "amplitude": np.full(len(V), float(name))}
     mesh = trimesh.Trimesh(transform_points(invert_T(T_ref_base), V), F, process=False)
     return StationTwin(name, Twin(mesh, layers), T_ref_base)
+
+
+def stitch_doc(stations: list[StationTwin]) -> StitchDocument:
+    """A ``stitch.json`` that places ``stations`` where they are, the first the reference."""
+    return StitchDocument(
+        reference=stations[0].station,
+        method="plane",
+        optimiser="pose_graph",
+        stations=[
+            StitchStation(
+                station=s.station, T_ref_base=s.T_ref_base.tolist(), sigma_t_m=0.0, sigma_r_rad=0.0
+            )
+            for s in stations
+        ],
+        links=[],
+        unlinked=[],
+    )
 
 
 def test_three_overlapping_stations_merge_into_one_surface() -> None:
@@ -103,26 +121,10 @@ def test_the_cli_merges_scan_folders_by_stitch_json(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
     from backend.cli.main import app
-    from backend.formats import StitchDocument
 
     rng = np.random.default_rng(3)
     stations = [_station("0", 0.0, 0.3, 0.3, rng), _station("1", 0.25, 0.55, 0.55, rng)]
-    doc = StitchDocument(
-        reference="0",
-        method="plane",
-        optimiser="pose_graph",
-        stations=[
-            {
-                "station": s.station,
-                "T_ref_base": s.T_ref_base.tolist(),
-                "sigma_t_m": 0.0,
-                "sigma_r_rad": 0.0,
-            }
-            for s in stations
-        ],
-        links=[],
-        unlinked=[],
-    )
+    doc = stitch_doc(stations)
     (tmp_path / "stitch.json").write_text(doc.model_dump_json())
     args = ["hull-twin", "--stitch", str(tmp_path / "stitch.json"), "--out", str(tmp_path / "h")]
     for s in stations:
