@@ -131,7 +131,7 @@ def long_side(samples: list[tuple[float, float]], trials: int, seed: int) -> dic
     """Part 2: a 15-station side, graph only, with measured and thesis-grade link errors."""
     from backend.core.transforms import invert_T, so3_exp
     from backend.stitching import Link
-    from backend.stitching.pose_graph import solve
+    from backend.stitching import solve_frame_graph as solve
 
     rng = np.random.default_rng(seed)
     n = 15

@@ -34,13 +34,16 @@ ROI = [[[63, 35], [1215, 35], [1215, 683], [63, 683]]]
 WORK_POINT = np.array([0.8, 0.0, 0.0, 1.0])
 
 
-def _run(args: list[str], done: Path) -> float:
-    """Run ``hullscan ARGS`` unless ``done`` exists; wall seconds (0 when skipped)."""
+def _run(args: list[str], done: Path, *, may_fail: bool = False) -> float:
+    """Run ``hullscan ARGS`` unless ``done`` exists; wall seconds (0 when skipped).
+
+    A failure ends the benchmark, or with ``may_fail`` leaves ``done`` absent.
+    """
     if done.exists():
         return 0.0
     t0 = time.perf_counter()
     res = subprocess.run([HULLSCAN, *args], capture_output=True, text=True, check=False)
-    if res.returncode != 0:
+    if res.returncode != 0 and not may_fail:
         raise SystemExit(f"hullscan {' '.join(args)} failed ({res.returncode}):\n{res.stderr}")
     return time.perf_counter() - t0
 
@@ -106,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                 str(scan),
             ],
             scan / "twin.ply",
+            may_fail=True,  # a stopped scan writes its summary, no twin: reported below
         )
         print(f"  station {k} done", file=sys.stderr, flush=True)
     stitch = w / "stitch.json"
@@ -116,11 +120,22 @@ def main(argv: list[str] | None = None) -> int:
     wall["stitch"] = _run(args, stitch)
     hull_dir = w / "hull"
     args = ["hull-twin", "--stitch", str(stitch), "--out", str(hull_dir)]
-    for k in CODE_SHOTS:
+    scanned = [k for k in CODE_SHOTS if (w / f"scan{k}" / "twin.ply").exists()]
+    for k in scanned:
         args += ["--scan", f"{k}={w / f'scan{k}'}"]
     (hull_dir / "hull_twin.ply").unlink(missing_ok=True)
     wall["hull_twin"] = _run(args, hull_dir / "hull_twin.ply")
     result = audit(w, stitch, hull_dir)
+    result["scans"] = {}
+    for k in CODE_SHOTS:
+        summary = w / f"scan{k}" / "summary.json"
+        sj = json.loads(summary.read_text()) if summary.exists() else {}
+        result["scans"][str(k)] = {
+            "completed": sj.get("completed"),
+            "coverage_fraction": sj.get("coverage_fraction"),
+            "stops": [s.get("message") for s in sj.get("stops", [])],
+            "real_time_factor": sj.get("real_time_factor"),
+        }
     result["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
     result["wall_s"]["total"] = round(sum(wall.values()), 1)
     a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -16,11 +16,12 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from .context import JobContext
+from .references import RowId
 from .registry import job_kind
 
 
 class HullTwinParams(BaseModel):
-    session_id: str = Field(min_length=1, max_length=32, description="A stitched session.")
+    session_id: RowId = Field(description="A stitched session.")
 
 
 @job_kind("hull_twin", params=HullTwinParams)

@@ -1,14 +1,18 @@
-"""The ``plan`` job kind: a stored (or on-disk) capture + an ROI → ``plan.json`` artifact."""
+"""The ``plan`` job kind: a stored capture + an ROI → a ``plan.json`` artifact and a plan row.
+
+The capture is named by its id only; the local CLI (``hullscan plan --capture DIR``) is what
+plans from a directory, in the operator's own process.
+"""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from .context import JobContext
+from .references import RowId, ToolName
 from .registry import job_kind
 
 if TYPE_CHECKING:
@@ -16,11 +20,13 @@ if TYPE_CHECKING:
 
 
 class PlanOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
     strategy: Literal["closest", "longest", "shortest"] = "longest"
     direction: Literal["rows", "cols"] = "rows"
     spacing_m: float = Field(0.020, gt=0.0, le=0.5, description="Largest line spacing [m].")
     step_m: float = Field(0.010, gt=0.0, le=0.5, description="Largest waypoint step [m].")
-    tool: str = "cw_probe"
+    tool: ToolName = "cw_probe"
     margin_m: float = Field(0.01, ge=0.0, le=0.2)
     jump_threshold_rad: float = Field(0.5, gt=0.0, le=6.3)
     locate: Literal["large", "none"] = "large"
@@ -31,8 +37,10 @@ class PlanOptions(BaseModel):
 
 
 class PlanParams(BaseModel):
-    capture_id: str | None = Field(None, description="Id of a stored capture.")
-    capture_dir: str | None = Field(None, description="Directory in the capture format.")
+    # Unknown params are refused, so a client still sending ``capture_dir`` learns it is gone.
+    model_config = ConfigDict(extra="forbid")
+
+    capture_id: RowId = Field(description="Id of a stored capture.")
     roi: dict[str, Any] = Field(description='roi.json content: {"polygons": [[[u, v], ...]]}.')
     options: PlanOptions = Field(default_factory=PlanOptions)
     cell: dict[str, Any] | None = Field(
@@ -62,29 +70,20 @@ class PlanParams(BaseModel):
 
         return parse_cell(self.cell)
 
-    @model_validator(mode="after")
-    def _one_source(self) -> PlanParams:
-        if (self.capture_id is None) == (self.capture_dir is None):
-            raise ValueError("give exactly one of capture_id or capture_dir")
-        return self
-
 
 @job_kind("plan", params=PlanParams)
 def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
     """Plan a collision-checked raster scan of an ROI of a capture and store plan.json."""
     from backend.db import crud
-    from backend.perception import load_capture, parse_roi
+    from backend.perception import parse_roi
     from backend.planning import make_plan
 
-    from .capture_io import load_capture as load_stored_capture
+    from .capture_io import load_capture
 
     roi = parse_roi(params.roi)
     ctx.report(0.02, stage="loading capture")
-    if params.capture_id is not None:
-        with ctx.session_factory() as session:
-            capture = load_stored_capture(session, ctx.store, capture_id=params.capture_id)
-    else:
-        capture = load_capture(Path(str(params.capture_dir)))
+    with ctx.session_factory() as session:
+        capture = load_capture(session, ctx.store, capture_id=params.capture_id)
     ctx.check_cancelled()
 
     def progress(fraction: float, stage: str) -> None:
@@ -119,26 +118,25 @@ def plan_job(ctx: JobContext, params: PlanParams) -> dict[str, Any]:
         crud.register_artifact(
             session, info=info, media_type="application/json", original_name="plan.json"
         )
-        if params.capture_id is not None:
-            n_raster = max(int(doc["meta"]["n_raster_waypoints"]), 1)
-            row = crud.create_plan(
-                session,
-                capture_id=params.capture_id,
-                plan_digest=info.digest,
-                params=params.model_dump(),
-                n_waypoints=int(doc["meta"]["n_waypoints"]),
-                n_lines=int(doc["meta"]["n_lines"]),
-                reachable_fraction=doc["meta"]["n_waypoints"] / n_raster,
-                estimated_duration_s=doc["meta"]["estimated_duration_s"]["total_s"],
-                summary={
-                    "timings_ms": doc["timings_ms"],
-                    "n_rejected": doc["meta"]["n_rejected"],
-                    "planned_fraction": doc["meta"]["planned_fraction"],
-                    "approach_error": doc["meta"]["approach_error"],
-                    "estimated_duration_s": doc["meta"]["estimated_duration_s"],
-                },
-                job_id=ctx.job_id,
-            )
-            result["plan_id"] = row.id
+        n_raster = max(int(doc["meta"]["n_raster_waypoints"]), 1)
+        row = crud.create_plan(
+            session,
+            capture_id=params.capture_id,
+            plan_digest=info.digest,
+            params=params.model_dump(),
+            n_waypoints=int(doc["meta"]["n_waypoints"]),
+            n_lines=int(doc["meta"]["n_lines"]),
+            reachable_fraction=doc["meta"]["n_waypoints"] / n_raster,
+            estimated_duration_s=doc["meta"]["estimated_duration_s"]["total_s"],
+            summary={
+                "timings_ms": doc["timings_ms"],
+                "n_rejected": doc["meta"]["n_rejected"],
+                "planned_fraction": doc["meta"]["planned_fraction"],
+                "approach_error": doc["meta"]["approach_error"],
+                "estimated_duration_s": doc["meta"]["estimated_duration_s"],
+            },
+            job_id=ctx.job_id,
+        )
+        result["plan_id"] = row.id
         session.commit()
     return result

@@ -1,6 +1,8 @@
 """The ``scan`` job kind: execute a plan in the simulated (MuJoCo) cell and persist everything.
 
-Params: scene, station, plan (artifact digest, plan id or file path), speed. Progress is
+Params: scene (a built-in name), station, plan_id (a stored plan: its plan.json is read from
+the artifact store), speed. The local CLI (``hullscan scan --plan FILE``) is what runs a plan
+file, in the operator's own process. Progress is
 ``waypoint i of N`` with the stage; live robot state is published as ``robot.state``
 events at about 25 Hz of wall time. Results: a scan row (state ``completed``, or
 ``aborted`` after a protective stop, with its reason), C-scan rows (amplitude, tof,
@@ -10,16 +12,17 @@ reason, after the data recorded so far has been stored.
 
 from __future__ import annotations
 
-import json
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from .context import JobContext
 from .errors import JobError
+from .kinds_sim import SceneName, load_builtin_scene
+from .references import RowId, read_plan_document
 from .registry import job_kind
 
 PUBLISH_PERIOD_S = 0.04
@@ -37,6 +40,8 @@ _CSCAN_KINDS = {"amplitude": "amplitude", "tof": "tof", "friction": "friction"}
 class ScanFaults(BaseModel):
     """Simulated faults (for demonstrations and tests)."""
 
+    model_config = ConfigDict(extra="forbid")
+
     blocked_lasers: list[int] = Field(default_factory=list)
     force_spike: tuple[float, float, float] | None = Field(
         None, description="(t_start_s, duration_s, extra_force_n) added to the F/T reading."
@@ -44,44 +49,23 @@ class ScanFaults(BaseModel):
 
 
 class ScanParams(BaseModel):
-    scene: str = Field(min_length=1, description="Built-in scene name or scene file path.")
+    # Unknown params are refused, so a client still sending ``plan`` learns it is gone.
+    model_config = ConfigDict(extra="forbid")
+
+    scene: SceneName
     station: int = Field(0, ge=0)
-    plan: str = Field(min_length=1, description="Plan artifact digest, plan id or plan.json path.")
+    plan_id: RowId = Field(description="A stored plan (the plan job's result's plan_id).")
     speed: float = Field(0.03, gt=0.0, le=0.1, description="TCP speed [m/s].")
     seed: int = 0
     ut_spacing: float = Field(0.003, gt=0.0, le=0.05, description="UT firing interval [m].")
     faults: ScanFaults | None = None
-    part_id: str | None = None
-    session_id: str | None = None
-    station_id: str | None = None
+    part_id: RowId | None = None
+    session_id: RowId | None = None
+    station_id: RowId | None = None
 
 
 class ScanStoppedError(JobError):
     """The scan ended with a protective stop (the job fails with this reason)."""
-
-
-def _load_plan_json(ctx: JobContext, ref: str) -> tuple[dict[str, Any], str | None]:
-    """Plan document and its plan row id (if it came from one)."""
-    from backend.db import crud
-
-    p = Path(ref)
-    if p.suffix == ".json" or p.exists():
-        try:
-            return json.loads(p.read_text()), None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise JobError(f"cannot read plan file {ref!r}: {exc}") from None
-    digest, plan_id = ref, None
-    if len(ref) == 32:
-        with ctx.session_factory() as session:
-            row = crud.get_plan(session, plan_id=ref)
-            digest, plan_id = row.plan_digest, row.id
-    try:
-        with ctx.store.open(digest) as f:
-            return json.loads(f.read()), plan_id
-    except Exception as exc:  # the store raises its own errors for bad digests
-        raise JobError(
-            f"plan {ref!r} is neither a file, a plan id nor an artifact: {exc}"
-        ) from None
 
 
 @job_kind("scan", params=ScanParams)
@@ -90,12 +74,12 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration
     from sim.cell import build_cell
     from sim.faults import Faults
-    from sim.scene import load_scene
 
     ctx.report(0.01, stage="loading", message=params.scene)
-    doc, plan_id = _load_plan_json(ctx, params.plan)
+    with ctx.session_factory() as session:
+        doc, plan_id = read_plan_document(session, ctx.store, plan_id=params.plan_id)
     plan = plan_from_dict(doc)
-    scene = load_scene(params.scene)
+    scene = load_builtin_scene(params.scene)
     # the robot stands where the capture was taken; the scan starts with the approach
     q0 = start_configuration(plan, scene=scene.name, station=params.station)
     faults = None
@@ -149,7 +133,7 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     return {**ids, "summary": out.summary}
 
 
-def _persist(ctx: JobContext, params: ScanParams, plan_id: str | None, out: Any) -> dict[str, Any]:
+def _persist(ctx: JobContext, params: ScanParams, plan_id: str, out: Any) -> dict[str, Any]:
     from backend.db import ScanState, crud
 
     digests: dict[str, str] = {}

@@ -1,34 +1,78 @@
-"""Job kinds that drive the simulated cell (``sim.capture``).
+"""Job kinds that drive the simulated cell (``sim.capture``), and the scenes they may name.
 
-The simulator is imported inside the job so the service never needs it unless a
-simulated capture is asked for; a real cell would register its own capture kind.
+The simulator is imported inside the job (and inside the scene-name check) so the service
+never needs it unless a simulated scene is asked for; a real cell would register its own
+capture kind.
+
+A scene is named by a built-in name only (``sim/scenes/*.yaml``): a scene file names meshes
+and textures the worker opens, so a client-chosen file would let it read any server file.
 """
 
 from __future__ import annotations
 
 import tempfile
+from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, StringConstraints, model_validator
 
 from .capture_io import CAPTURE_MEDIA_TYPES, save_capture_files
 from .context import JobContext
+from .errors import JobError
+from .references import RowId, enum_schema, registered
 from .registry import job_kind
+
+if TYPE_CHECKING:
+    from sim.scene import Scene
+
+
+def builtin_scene_names() -> list[str]:
+    """The built-in scenes (``sim.scene.list_builtin_scenes``), sorted."""
+    from sim.scene import list_builtin_scenes
+
+    return list_builtin_scenes()
+
+
+SceneName = Annotated[
+    str,
+    StringConstraints(min_length=1, max_length=128),
+    registered("scene", builtin_scene_names),
+    Field(
+        description="A built-in scene (GET /api/v1/sim/scenes).",
+        json_schema_extra=enum_schema(builtin_scene_names),
+    ),
+]
+"""A scene by its built-in name; a path or an unknown name does not validate."""
+
+
+def load_builtin_scene(name: str) -> Scene:
+    """The built-in scene ``name``, read from the file the listing found (never ``Path(name)``).
+
+    Raises:
+        JobError: ``name`` is not a built-in scene.
+    """
+    from sim.scene import load_scene
+
+    root = Path(str(resources.files("sim") / "scenes"))
+    files = {n: root / f"{n}.yaml" for n in builtin_scene_names()}
+    if name not in files:
+        raise JobError(f"unknown scene {name!r}; built-in scenes: {', '.join(files)}")
+    return load_scene(files[name])
 
 
 class SimCaptureParams(BaseModel):
-    scene: str = Field(
-        min_length=1, max_length=128, description="Built-in scene name or scene file path."
-    )
+    # Unknown params are ignored (not forbidden) here: clients send extra keys that the
+    # size and depth limits of POST /jobs are tested with (tests/security/test_bad_input.py).
+    scene: SceneName
     station: int = Field(0, ge=0)
     look_at: list[float] | None = Field(None, min_length=3, max_length=3)
     distance: float | None = Field(None, gt=0.25, le=3.0)
     seed: int = 0
-    part_id: str | None = None
-    session_id: str | None = None
-    station_id: str | None = Field(None, description="The session's station it belongs to.")
+    part_id: RowId | None = None
+    session_id: RowId | None = None
+    station_id: RowId | None = Field(None, description="The session's station it belongs to.")
     marker: str | None = Field(
         None,
         min_length=1,
@@ -51,10 +95,9 @@ class SimCaptureParams(BaseModel):
 def sim_capture(ctx: JobContext, params: SimCaptureParams) -> dict[str, Any]:
     """Take an RGB-D capture in the simulated cell and store it as a capture."""
     from sim.capture import CAPTURE_ERRORS, capture_marker, capture_station, write_capture
-    from sim.scene import load_scene
 
     ctx.report(0.05, stage="loading scene", message=params.scene)
-    scene = load_scene(params.scene)
+    scene = load_builtin_scene(params.scene)
     ctx.report(0.2, stage="capturing", message=f"station {params.station}")
     errors = CAPTURE_ERRORS[params.errors]
     if params.marker is not None:

@@ -14,11 +14,12 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field
 
 from .context import JobContext
+from .references import RowId
 from .registry import job_kind
 
 
 class StitchParams(BaseModel):
-    session_id: str = Field(min_length=1, max_length=32, description="The inspection session.")
+    session_id: RowId = Field(description="The inspection session.")
     code_size_m: float = Field(
         gt=0.0, le=2.0, description="Side of the codes' module grid [m] (hull_section: 0.1212)."
     )

@@ -15,7 +15,9 @@ from .marker_pose import marker_corners as marker_corners
 from .marker_pose import pose_plane as pose_plane
 from .marker_pose import pose_pnp as pose_pnp
 from .marker_pose import reprojection_rms as reprojection_rms
+from .pose_graph import LEVER_M as LEVER_M
 from .pose_graph import FrameGraph as FrameGraph
+from .pose_graph import solve_frame_graph as solve_frame_graph
 from .stitch import Stitch as Stitch
 from .stitch import stitch_captures as stitch_captures
 from .stitch import stitch_document as stitch_document

@@ -179,7 +179,9 @@ def optimise(
     return out, sigma
 
 
-def solve(stations: Sequence[str], links: Sequence[Link], *, graph: bool = True) -> FrameGraph:
+def solve_frame_graph(
+    stations: Sequence[str], links: Sequence[Link], *, graph: bool = True
+) -> FrameGraph:
     """Reference, spanning tree and (``graph``) the pose-graph optimum of the linked stations.
 
     Stations outside the reference's component get no pose; they are listed in
@@ -206,6 +208,6 @@ __all__ = [
     "edge_cost",
     "link_covariance",
     "optimise",
-    "solve",
+    "solve_frame_graph",
     "spanning_tree",
 ]

@@ -30,7 +30,7 @@ from .links import (
     sightings,
     station_links,
 )
-from .pose_graph import FrameGraph, solve
+from .pose_graph import FrameGraph, solve_frame_graph
 
 
 @dataclass(frozen=True)
@@ -135,7 +135,7 @@ def stitch_captures(
     captures_of: dict[str, list[str]] = {}
     for c in captures:
         captures_of.setdefault(c.station, []).append(c.name)
-    graph = solve(stations, links, graph=pose_graph)
+    graph = solve_frame_graph(stations, links, graph=pose_graph)
     return Stitch(m, graph, links, notes, captures_of, pose_graph)
 
 

@@ -135,7 +135,9 @@ class WorkflowPanels:
         if outcome.state != "succeeded" or outcome.result is None:
             raise ViewerError(f"plan job {job_id} {outcome.state}: {outcome.error}")
         plan = fetch_plan(ctx.api, outcome.result)
-        self.plan, self.plan_id = plan, plan.plan_id or str(outcome.result["plan_digest"])
+        if not plan.plan_id:  # a scan names the stored plan, never its document
+            raise ViewerError(f"plan job {job_id} stored no plan row")
+        self.plan, self.plan_id = plan, plan.plan_id
         ctx.end_drawing()
         self.show_plan(plan)
         if len(plan.points):
@@ -200,7 +202,7 @@ class WorkflowPanels:
         params: dict[str, Any] = {
             "scene": ctx.scene_name,
             "station": ctx.station,
-            "plan": self.plan_id,
+            "plan_id": self.plan_id,
             "speed": float(self.speed.value) / 1000.0,
         }
         if ctx.part_id:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from sqlalchemy.orm import Session, sessionmaker
 
 import backend.jobs.kinds_scan  # noqa: F401  (registers the kind)
 from backend.db import crud
@@ -36,21 +37,42 @@ class Collect:
 
 
 @pytest.fixture(scope="module")
-def plan_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def plan_doc() -> dict[str, Any]:
     cell = build_cell("cfrp_plate", 0)
-    doc = truth_raster_plan(
+    doc: dict[str, Any] = truth_raster_plan(
         cell, center_part=[-0.3, -0.1, 0.0], size_m=(0.06, 0.02), spacing_m=0.02
     )
-    p = tmp_path_factory.mktemp("plan") / "plan.json"
-    p.write_text(json.dumps(doc))
-    return p
+    return doc
 
 
-def _run(tmp_path: Path, params: dict[str, Any]) -> tuple[Job, Collect, Any, ArtifactStore, float]:
+def store_plan(factory: sessionmaker[Session], store: ArtifactStore, doc: dict[str, Any]) -> str:
+    """A plan row whose plan.json is ``doc`` (as the ``plan`` job leaves one); its id."""
+    intrinsics = {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 32.0, "cy": 24.0}
+    with factory() as s:
+        rgb = store.put_bytes(b"a stand-in colour image")
+        crud.register_artifact(s, info=rgb, media_type="image/png")
+        capture = crud.create_capture(
+            s, rgb_digest=rgb.digest, intrinsics=intrinsics, source="simulator"
+        )
+        info = store.put_bytes(json.dumps(doc).encode())
+        crud.register_artifact(s, info=info, media_type="application/json")
+        plan = crud.create_plan(
+            s, capture_id=capture.id, plan_digest=info.digest, n_waypoints=len(doc["waypoints"])
+        )
+        s.commit()
+        return plan.id
+
+
+def _run(
+    tmp_path: Path, params: dict[str, Any], doc: dict[str, Any] | None = None
+) -> tuple[Job, Collect, Any, ArtifactStore, float]:
+    """Run a ``scan`` job; with ``doc``, ``params`` get the id of a plan row storing it."""
     url = f"sqlite:///{tmp_path / 'jobs.db'}"
     factory = migrated_factory(url)
     store = ArtifactStore(tmp_path / "artifacts")
     settings = fast_settings(tmp_path, url, job_timeout_s=300.0)
+    if doc is not None:
+        params = {**params, "plan_id": store_plan(factory, store, doc)}
     with factory() as s:
         job = submit(s, kind="scan", params=params)
         job_id = job.id
@@ -67,9 +89,11 @@ def _run(tmp_path: Path, params: dict[str, Any]) -> tuple[Job, Collect, Any, Art
     return row, events, factory, store, wall
 
 
-def test_scan_job_persists_results_and_streams_state(tmp_path: Path, plan_file: Path) -> None:
+def test_scan_job_persists_results_and_streams_state(
+    tmp_path: Path, plan_doc: dict[str, Any]
+) -> None:
     job, events, factory, store, _wall = _run(
-        tmp_path, {"scene": "cfrp_plate", "station": 0, "plan": str(plan_file), "speed": 0.03}
+        tmp_path, {"scene": "cfrp_plate", "station": 0, "speed": 0.03}, plan_doc
     )
     assert job.state == JobState.succeeded, job.error
     res = job.result
@@ -86,6 +110,7 @@ def test_scan_job_persists_results_and_streams_state(tmp_path: Path, plan_file: 
     with factory() as s:
         scan = crud.get_scan(s, scan_id=res["scan_id"])
         assert scan.state == ScanState.completed and scan.telemetry_digest
+        assert scan.plan_id == job.params["plan_id"]  # the scan row links the plan it ran
         kinds = {c.kind.value for c in crud.list_cscans(s, scan_id=scan.id)}
         assert {"amplitude", "tof", "friction"} <= kinds
         twin = crud.get_twin(s, twin_id=res["twin_id"])
@@ -95,14 +120,11 @@ def test_scan_job_persists_results_and_streams_state(tmp_path: Path, plan_file: 
     assert summary["completed"] and abs(summary["force_mean_n"] - 50.0) < 1.0
 
 
-def test_force_spike_fails_the_job_and_keeps_the_data(tmp_path: Path, plan_file: Path) -> None:
+def test_force_spike_fails_the_job_and_keeps_the_data(
+    tmp_path: Path, plan_doc: dict[str, Any]
+) -> None:
     job, _, factory, _, _ = _run(
-        tmp_path,
-        {
-            "scene": "cfrp_plate",
-            "plan": str(plan_file),
-            "faults": {"force_spike": [3.5, 0.05, 200.0]},
-        },
+        tmp_path, {"scene": "cfrp_plate", "faults": {"force_spike": [3.5, 0.05, 200.0]}}, plan_doc
     )
     assert job.state == JobState.failed
     assert job.error is not None and "over_force" in job.error
@@ -112,3 +134,12 @@ def test_force_spike_fails_the_job_and_keeps_the_data(tmp_path: Path, plan_file:
         scan = scans[0]
         assert scan.state == ScanState.aborted and scan.telemetry_digest is not None
         assert scan.summary["stops"][0]["reason"] == "over_force"
+
+
+def test_an_unknown_plan_id_fails_the_job_before_the_cell_moves(tmp_path: Path) -> None:
+    job, events, factory, _, _ = _run(tmp_path, {"scene": "cfrp_plate", "plan_id": "0" * 32})
+    assert job.state == JobState.failed
+    assert job.error is not None and "0" * 32 in job.error and "not found" in job.error
+    assert not [e for e in events.events if e.get("topic") == "robot.state"]
+    with factory() as s:
+        assert crud.list_scans(s)[1] == 0

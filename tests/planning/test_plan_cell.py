@@ -97,12 +97,13 @@ def test_plan_job_takes_a_cell() -> None:
     from backend.jobs.kinds_plan import PlanParams
 
     roi = {"polygons": [[[0, 0], [10, 0], [10, 10]]]}
-    p = PlanParams.model_validate({"capture_dir": "x", "roi": roi, "cell": {"fixtures": [BOX]}})
+    cap = "0" * 32  # a capture id: the job names stored captures only
+    p = PlanParams.model_validate({"capture_id": cap, "roi": roi, "cell": {"fixtures": [BOX]}})
     assert p.cell_description() is not None
     assert p.cell_description().fixtures[0].size == (0.08, 0.3, 0.5)  # type: ignore[union-attr]
-    assert PlanParams.model_validate({"capture_dir": "x", "roi": roi}).cell_description() is None
+    assert PlanParams.model_validate({"capture_id": cap, "roi": roi}).cell_description() is None
     with pytest.raises(ValidationError, match=r"fixtures\.0\.box\.size\.1"):
         PlanParams.model_validate(
-            {"capture_dir": "x", "roi": roi, "cell": {"fixtures": [{**BOX, "size": [1, -1, 1]}]}}
+            {"capture_id": cap, "roi": roi, "cell": {"fixtures": [{**BOX, "size": [1, -1, 1]}]}}
         )
     assert "cell" in PlanParams.model_json_schema()["properties"]

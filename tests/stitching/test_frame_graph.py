@@ -8,7 +8,8 @@ import pytest
 from backend.core.transforms import invert_T, so3_exp
 from backend.formats import StitchDocument
 from backend.stitching import Link, stitch_document
-from backend.stitching.pose_graph import LEVER_M, central_station, components, solve
+from backend.stitching.pose_graph import LEVER_M, central_station, components
+from backend.stitching.pose_graph import solve_frame_graph as solve
 from backend.stitching.stitch import Stitch
 
 WORK_POINT = np.array([LEVER_M, 0.0, 0.0, 1.0])
