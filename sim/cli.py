@@ -44,7 +44,7 @@ def capture(
         str,
         typer.Option(
             "--errors",
-            help="Calibration errors of the simulated camera: exact, or realistic (0.5 %% "
+            help="Calibration errors of the simulated camera: exact, or realistic (0.5 % "
             "depth-scale bias per capture, the camera mount 1 mm and 0.2° off its nominal "
             "calibration; camera.json holds the nominal pose, truth/camera.json the true one).",
         ),

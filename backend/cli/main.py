@@ -14,6 +14,7 @@ from . import plan as plan_cli
 from . import robot as robot_cli
 from . import scan as scan_cli
 from . import serve as serve_cli
+from . import session as session_cli
 from . import stitch as stitch_cli
 from . import worker as worker_cli
 
@@ -28,6 +29,7 @@ app = typer.Typer(
 app.add_typer(db_cli.app, name="db", help="Database migrations.")
 app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel jobs.")
 app.add_typer(robot_cli.app, name="robot", help="Robot description and tool calibration.")
+app.add_typer(session_cli.app, name="session", help="Sessions: stations, captures, stitching.")
 serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)
