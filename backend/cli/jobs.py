@@ -158,14 +158,20 @@ def submit(
         body["part_id"] = part_id
     if timeout_s is not None:
         body["timeout_s"] = timeout_s
-    job = client.request("POST", "/jobs", json=body)
+    job = _submit(client, body, wait=wait)
+    if job is not None and job["state"] != "succeeded":
+        raise typer.Exit(1)
+
+
+def _submit(client: _Api, body: dict[str, Any], *, wait: bool) -> dict[str, Any] | None:
+    """Submit a job: print its id, or with ``wait`` follow it and print it; the final job."""
+    job: dict[str, Any] = client.request("POST", "/jobs", json=body)
     if not wait:
         typer.echo(job["id"])
-        return
+        return None
     job = _follow(client, job)
     _print_job(job)
-    if job["state"] != "succeeded":
-        raise typer.Exit(1)
+    return job
 
 
 @app.command("list")

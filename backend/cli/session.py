@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal
 
 import typer
 
-from .jobs import ApiOpt, TokenOpt, _Api, _die, _follow, _print_job, _problem_text
+from .jobs import ApiOpt, TokenOpt, _Api, _die, _problem_text, _submit
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)
 
@@ -248,12 +248,9 @@ def stitch(
     body: dict[str, Any] = {"kind": "stitch", "params": params}
     if detail.get("part_id"):
         body["part_id"] = detail["part_id"]
-    job = client.request("POST", "/jobs", json=body)
-    if not wait:
-        typer.echo(job["id"])
+    job = _submit(client, body, wait=wait)
+    if job is None:
         return
-    job = _follow(client, job)
-    _print_job(job)
     if job["state"] != "succeeded":
         _die(f"stitch job {job['id']} {job['state']}: {job.get('error') or 'no error given'}", 1)
     # The job's own stitch result, not the session's latest: another stitch may have followed.
