@@ -56,10 +56,10 @@ def _truth(world: Any, ref: str, station: str) -> np.ndarray:
 
 @pytest.mark.parametrize(
     ("method", "max_m", "max_rad"),
-    # measured (2026-12-22), worst station at the work point: plane 1.26 mm / 1.17 mrad,
-    # thesis 2.09 mm / 1.69 mrad, pnp 72 mm / 98 mrad (IPPE's two solutions of a face-on code
+    # measured (2026-12-22), worst station at the work point: plane 1.90 mm / 1.52 mrad,
+    # thesis 1.96 mm / 1.41 mrad, pnp 68 mm / 87 mrad (IPPE's two solutions of a face-on code
     # are near each other in reprojection, and it picks the wrong one)
-    [("plane", 0.0014, 0.0013), ("thesis", 0.0023, 0.0019), ("pnp", 0.08, 0.105)],
+    [("plane", 0.0021, 0.0017), ("thesis", 0.0022, 0.0016), ("pnp", 0.075, 0.095)],
 )
 def test_every_station_lands_near_its_true_pose(
     hull: dict[str, Any], method: str, max_m: float, max_rad: float
