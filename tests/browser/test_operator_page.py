@@ -207,6 +207,9 @@ def _pixel_of(page: Any, p_base: np.ndarray) -> tuple[float, float]:
 
 
 PICKED = re.compile(r"Point \(0\.[56]\d\d, -0\.[12]\d\d, ")
+"""The pick's text as the page shows it."""
+PICKED_MD = re.compile(r"\*\*Point\*\* \(0\.[56]\d\d, -0\.[12]\d\d, ")
+"""The same in the markdown the server sends (``**Point** (x, y, z) m, vertex …``)."""
 
 
 def _pick_latency(page: Any, app: Any, tries: int = 4) -> float:
@@ -227,7 +230,7 @@ def _pick_latency(page: Any, app: Any, tries: int = 4) -> float:
         while time.monotonic() < deadline and app.flow.pick_md.content == "picking …":
             page.wait_for_timeout(100)
         content = app.flow.pick_md.content
-        if PICKED.search(content):
+        if PICKED_MD.search(content):
             page.get_by_text(PICKED).wait_for(timeout=60_000)
             return time.monotonic() - t0
         seen.append(content[:60])
