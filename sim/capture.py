@@ -333,6 +333,8 @@ def read_capture(in_dir: str | Path) -> Capture:
     if (d / "truth" / "camera.json").exists():
         tj = json.loads((d / "truth" / "camera.json").read_text())
         T_true = np.asarray(tj["T_base_camera"], dtype=np.float64)
+        if np.array_equal(T_true, np.asarray(camera.T_base_camera, dtype=np.float64)):
+            T_true = None  # the camera was where its calibration says
         factor = float(tj.get("depth_scale_factor", 1.0))
     scale = float(camera.depth_scale)
     path = camera.joint_path_to_capture

@@ -41,8 +41,12 @@ class StitchStation(Document):
 
     station: str = Field(min_length=1, max_length=128)
     T_ref_base: Matrix4 = Field(description="Base pose in the reference base frame.")
-    sigma_t_m: float = Field(ge=0, description="1σ of the position [m] (pose graph).")
-    sigma_r_rad: float = Field(ge=0, description="1σ of the rotation [rad] (pose graph).")
+    sigma_t_m: float = Field(
+        ge=0, description="1σ of the base's position [m] (pose graph; 0 from a spanning tree)."
+    )
+    sigma_r_rad: float = Field(
+        ge=0, description="1σ of the rotation [rad] (pose graph; 0 from a spanning tree)."
+    )
     captures: list[str] = Field(default_factory=list, description="The captures it came from.")
 
     _T = field_validator("T_ref_base")(_rigid)

@@ -42,15 +42,15 @@ def hull_twin_job(ctx: JobContext, params: HullTwinParams) -> dict[str, Any]:
         doc = StitchDocument.model_validate_json(
             ctx.store.path(result.artifact_digest).read_bytes()
         )
-        stations = {
-            str(s.index): s.id for s in crud.list_stations(session, session_id=params.session_id)
+        name_of = {
+            s.id: str(s.index) for s in crud.list_stations(session, session_id=params.session_id)
         }
         scans, _ = crud.list_scans(session, session_id=params.session_id, limit=1000)
         twins, _ = crud.list_twins(session, session_id=params.session_id, limit=1000)
         twin_of_scan = {t.scan_id: t.ply_digest for t in twins if t.scan_id and t.ply_digest}
         chosen: dict[str, str] = {}
         for scan in scans:  # newest first
-            name = next((n for n, sid in stations.items() if sid == scan.station_id), None)
+            name = name_of.get(str(scan.station_id))
             digest = twin_of_scan.get(scan.id)
             if name is None or digest is None or scan.state != ScanState.completed:
                 continue

@@ -44,9 +44,10 @@ LINK_SIGMA: dict[Method, tuple[float, float]] = {
 """Expected error of one link at 0.5 m per method: (position at the code [m], rotation [rad]).
 
 At range r the position error grows as (r / 0.5 m)² and the rotation error as r / 0.5 m
-(depth noise grows with r², a code's image shrinks with r). The plane figures are those of
-``bench/hull.py``'s links at 0.5 m with the realistic calibration errors; ``pnp`` and
-``thesis`` are the thesis's (ch. 5.3).
+(depth noise grows with r², a code's image shrinks with r). The plane figures are set near
+what its links show with exact calibration (0.3–1.6 mrad in one ``bench/hull`` trial); the
+hand-eye calibration's share is added per link (:func:`link_sigma`). ``pnp`` and ``thesis``
+are the thesis's figures (ch. 5.3).
 """
 
 
@@ -151,7 +152,7 @@ def sightings(
     return out
 
 
-def _score(s: Sighting, cap: StationCapture) -> float:
+def _score(s: Sighting) -> float:
     """Lower is better: the code's range, doubled when it is seen at 60° (foreshortening)."""
     if s.pose is None:
         return float("inf")
@@ -168,7 +169,7 @@ def best_sightings(
     for s in found:
         st = captures[s.capture].station
         cur = best.setdefault(s.payload, {}).get(st)
-        if cur is None or _score(s, captures[s.capture]) < _score(cur, captures[cur.capture]):
+        if cur is None or _score(s) < _score(cur):
             best[s.payload][st] = s
     return best
 
@@ -203,22 +204,11 @@ def link_sigma(
     return st, sr
 
 
-def _pose_link(
-    captures: Sequence[StationCapture], sa: Sighting, sb: Sighting, method: Method
-) -> F64 | None:
-    if sa.pose is None or sb.pose is None:
-        return None
-    A = captures[sa.capture].T_base_camera @ sa.pose.T_camera_marker
-    B = captures[sb.capture].T_base_camera @ sb.pose.T_camera_marker
-    return A @ invert_T(B)
-
-
-def _code_centre(captures: Sequence[StationCapture], s: Sighting) -> F64 | None:
-    """The code's centre in its station's base frame, from its pose (None without one)."""
+def _code_in_base(captures: Sequence[StationCapture], s: Sighting) -> F64 | None:
+    """The code's pose (4, 4) in its station's base frame (None without a pose)."""
     if s.pose is None:
         return None
-    T = captures[s.capture].T_base_camera @ s.pose.T_camera_marker
-    return np.asarray(T[:3, 3], dtype=np.float64)
+    return np.asarray(captures[s.capture].T_base_camera @ s.pose.T_camera_marker)
 
 
 def _feature_link(
@@ -255,30 +245,31 @@ def station_links(
         by_station = best[payload]
         for a, b in combinations(sorted(by_station), 2):
             sa, sb = by_station[a], by_station[b]
+            A, B = _code_in_base(captures, sa), _code_in_base(captures, sb)
             rng = max(sa.range_m, sb.range_m)
             ssim: float | None = None
-            T: F64 | None
+            T: F64
             if method == "thesis":
                 try:
                     T, ssim = _feature_link(captures, sa, sb)
                 except StitchingError as exc:
                     notes.append(f"code {payload!r}, stations {a} and {b}: {exc}")
                     continue
+            elif A is not None and B is not None:
+                T = A @ invert_T(B)
             else:
-                T = _pose_link(captures, sa, sb, method)
-                if T is None:
-                    notes.append(
-                        f"code {payload!r}, stations {a} and {b}: no pose of the code "
-                        "(too little depth on it, or seen edge-on)"
-                    )
-                    continue
+                notes.append(
+                    f"code {payload!r}, stations {a} and {b}: no pose of the code "
+                    "(too little depth on it, or seen edge-on)"
+                )
+                continue
             M = (
                 invert_T(captures[sa.capture].T_base_camera)
                 @ T
                 @ captures[sb.capture].T_base_camera
             )
             st, sr = link_sigma(method, rng if np.isfinite(rng) else 1.0, M)
-            code_b = _code_centre(captures, sb)
+            code_b = None if B is None else B[:3, 3].copy()
             links.append(Link(a, b, payload, method, T, st, sr, ssim, rng, code_b))
     return links, notes
 

@@ -14,7 +14,7 @@ from backend.reconstruction import ReconstructionError, load_twin
 from backend.storage import ArtifactStore
 from tests.reconstruction.test_hull_twin import _station, stitch_doc
 
-from .test_stitch_job import _context
+from .test_stitch_job import _context, _empty_session
 
 
 def _put(session: Session, store: ArtifactStore, data: bytes, media: str) -> str:
@@ -62,9 +62,6 @@ def test_an_unstitched_session_is_a_clear_error(
     factory: sessionmaker[Session], tmp_path: Path
 ) -> None:
     store = ArtifactStore(tmp_path / "artifacts")
-    with factory() as session:
-        insp = crud.create_session(session)
-        session.commit()
-        session_id = insp.id
+    session_id = _empty_session(factory)
     with pytest.raises(ReconstructionError, match="not been stitched yet"):
         hull_twin_job(_context(factory, store, tmp_path), HullTwinParams(session_id=session_id))

@@ -108,14 +108,19 @@ def test_a_session_is_stitched_and_its_stations_placed(
             assert np.linalg.norm((T - truth) @ p) < 0.002, k  # measured: 1.65 and 0.51 mm
 
 
+def _empty_session(factory: sessionmaker[Session]) -> str:
+    """The id of a new session with no station, capture or stitch."""
+    with factory() as session:
+        insp = crud.create_session(session)
+        session.commit()
+        return insp.id
+
+
 def test_a_session_without_station_captures_is_a_clear_error(
     factory: sessionmaker[Session], tmp_path: Path
 ) -> None:
     store = ArtifactStore(tmp_path / "artifacts")
-    with factory() as session:
-        insp = crud.create_session(session)
-        session.commit()
-        session_id = insp.id
+    session_id = _empty_session(factory)
     ctx = _context(factory, store, tmp_path)
     with pytest.raises(StitchingError, match="no capture taken from one of its stations"):
         stitch_job(ctx, StitchParams(session_id=session_id, code_size_m=CODE_SIZE_M))
