@@ -1,5 +1,8 @@
 # Distributed deployment: PostgreSQL + Redis + API (with viewer) + N workers.
-#   docker compose up --build --scale worker=3
+#   HULLSCAN_USERS='[...]' HULLSCAN_SESSION_SECRET=... docker compose up --build --scale worker=3
+# Users come from `hullscan users add NAME --role operator|reviewer` (docs/security.md); the
+# API refuses to listen on 0.0.0.0 without them. The 3D page is served by the API at
+# /viewer/ (its own viser port stays inside the container). Put TLS in front (docs/security.md).
 name: hullscan
 
 x-hullscan-env: &hullscan-env
@@ -8,7 +11,8 @@ x-hullscan-env: &hullscan-env
   HULLSCAN_JOB_BACKEND: dramatiq
   HULLSCAN_DATA_DIR: /data
   HULLSCAN_ARTIFACT_DIR: /data/artifacts
-  HULLSCAN_VIEWER_HOST: 0.0.0.0
+  HULLSCAN_USERS: ${HULLSCAN_USERS:?set HULLSCAN_USERS (hullscan users add NAME --role operator)}
+  HULLSCAN_SESSION_SECRET: ${HULLSCAN_SESSION_SECRET:?set HULLSCAN_SESSION_SECRET to a long random string}
   MUJOCO_GL: egl
 
 services:
@@ -51,7 +55,6 @@ services:
     command: ["hullscan", "run", "--host", "0.0.0.0", "--port", "8000", "--viewer-port", "8080"]
     ports:
       - "8000:8000"
-      - "8080:8080"
     volumes:
       - artifacts:/data
     depends_on:

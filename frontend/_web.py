@@ -14,7 +14,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 STATIC_DIR = Path(__file__).parent / "static"
-PAGES = {"/": "index.html", "/part": "part.html", "/jobs": "jobs.html"}
+PAGES = {"/": "index.html", "/part": "part.html", "/jobs": "jobs.html", "/login": "login.html"}
 
 router = APIRouter(include_in_schema=False)
 
@@ -33,10 +33,8 @@ for _path, _file in PAGES.items():
 
 @router.get("/ui/config.json")
 def ui_config(request: Request) -> dict[str, Any]:
-    """What the pages need to know: the 3D viewer's port (same host as the page)."""
-    services = getattr(request.app.state, "services", None)
-    port = services.settings.viewer_port if services is not None else 8080
-    return {"viewer_port": port, "api": "/api/v1"}
+    """What the pages need to know: where the 3D page is (behind this service) and the API."""
+    return {"viewer": "/viewer/", "api": "/api/v1"}
 
 
 def mount_static(app: FastAPI) -> None:

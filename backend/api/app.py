@@ -68,10 +68,13 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
 
 
 def _include_resource_routers(app: FastAPI) -> None:
-    from .routes import artifacts, captures, jobs, parts, sessions, sim
+    from .deps import ReadAuth
+    from .routes import artifacts, auth, captures, jobs, parts, sessions, sim, viewer
 
+    app.include_router(auth.router, prefix="/api/v1")
     for module in (parts, sessions, captures, jobs, artifacts, sim):
-        app.include_router(module.router, prefix="/api/v1")
+        app.include_router(module.router, prefix="/api/v1", dependencies=[ReadAuth])
+    app.include_router(viewer.router)
 
 
 def _mount_operator_pages(app: FastAPI) -> None:

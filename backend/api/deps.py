@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import hmac
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Path, Query, Request, status
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
 from backend.jobs import JobBackend
 from backend.storage import ArtifactStore
 
+from .auth import require_operator, require_reader
 from .schemas import IdStr
 
 
@@ -61,24 +60,7 @@ IdPath = Annotated[IdStr, Path(description="A row id (32 hex characters).")]
 IdQuery = Annotated[IdStr | None, Query(description="Only rows of this id.")]
 """An optional filter by a row id."""
 
-_bearer = HTTPBearer(auto_error=False)
-
-
-def require_write_token(
-    services: ServicesDep,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> None:
-    """Writes need ``Authorization: Bearer <token>`` when ``auth_tokens`` is configured."""
-    tokens = services.settings.auth_tokens
-    if not tokens:
-        return
-    given = credentials.credentials if credentials else ""
-    if not any(hmac.compare_digest(given, t) for t in tokens):
-        raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            "a valid bearer token is required for this request",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
-
-
-WriteAuth = Depends(require_write_token)
+WriteAuth = Depends(require_operator)
+"""Changes need an operator when auth is on (``backend.api.auth``)."""
+ReadAuth = Depends(require_reader)
+"""Reads need any configured user when auth is on."""

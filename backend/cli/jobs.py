@@ -16,7 +16,12 @@ ApiOpt = Annotated[
     typer.Option("--api", envvar="HULLSCAN_API", help="API base URL [default from settings]."),
 ]
 TokenOpt = Annotated[
-    str | None, typer.Option("--token", envvar="HULLSCAN_TOKEN", help="Bearer token for writes.")
+    str | None,
+    typer.Option(
+        "--token",
+        envvar="HULLSCAN_TOKEN",
+        help="Bearer token (every call needs one when the service has users).",
+    ),
 ]
 FINAL = {"succeeded", "failed", "cancelled"}
 

@@ -16,6 +16,7 @@ from . import scan as scan_cli
 from . import serve as serve_cli
 from . import session as session_cli
 from . import stitch as stitch_cli
+from . import users as users_cli
 from . import worker as worker_cli
 
 app = typer.Typer(
@@ -30,6 +31,7 @@ app.add_typer(db_cli.app, name="db", help="Database migrations.")
 app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel jobs.")
 app.add_typer(robot_cli.app, name="robot", help="Robot description and tool calibration.")
 app.add_typer(session_cli.app, name="session", help="Sessions: stations, captures, stitching.")
+app.add_typer(users_cli.app, name="users", help="Users: tokens and roles.")
 serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)

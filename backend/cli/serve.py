@@ -38,6 +38,10 @@ def run(
     from backend.db import upgrade
 
     settings = _settings(api_host=host, api_port=port, viewer_port=viewer_port, data_dir=data_dir)
+    refusal = exposure_refusal(settings)
+    if refusal:
+        typer.echo(f"hullscan run: {refusal}", err=True)
+        raise typer.Exit(2)
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
@@ -47,11 +51,24 @@ def run(
     if viewer:
         from frontend.viewer import start_viewer
 
-        viewer_handle = start_viewer(settings)
+        token = None
+        if settings.auth_enabled:
+            from backend.api.auth import VIEWER_PRINCIPAL, issue_session
+
+            def token() -> str:
+                return issue_session(settings, VIEWER_PRINCIPAL)
+
+        viewer_handle = start_viewer(settings, token=token)
     api = f"http://{settings.api_host}:{settings.api_port}"
     typer.echo(f"hullscan API     {api}  (OpenAPI at {api}/docs)")
     if viewer_handle is not None:
-        typer.echo(f"hullscan viewer  http://{settings.viewer_host}:{settings.viewer_port}")
+        typer.echo(f"hullscan viewer  {api}/viewer/  (operators log in at {api}/login)")
+    auth = (
+        f"{len(settings.users) + len(settings.auth_tokens)} users"
+        if settings.auth_enabled
+        else "off (loopback only)"
+    )
+    typer.echo(f"authentication   {auth}")
     typer.echo(f"database         {settings.resolved_database_url}")
     typer.echo(f"job backend      {settings.job_backend}")
     try:
@@ -64,6 +81,27 @@ def run(
     finally:
         if viewer_handle is not None:
             viewer_handle.stop()
+
+
+def exposure_refusal(settings: Any) -> str | None:
+    """Why ``settings`` must not be served (None when they may).
+
+    The API may bind elsewhere than loopback only with users configured. The viser server
+    behind ``/viewer`` has no credential check of its own, so it always stays on loopback.
+    """
+    from backend.core.settings import LOOPBACK_HOSTS
+
+    if settings.viewer_host not in LOOPBACK_HOSTS:
+        return (
+            f"the 3D viewer must listen on a loopback address, not {settings.viewer_host!r}: "
+            "browsers reach it through the API at /viewer/, which checks their login"
+        )
+    if settings.api_host not in LOOPBACK_HOSTS and not settings.auth_enabled:
+        return (
+            f"binding the API to {settings.api_host!r} lets other machines drive the cell: "
+            "configure users first (HULLSCAN_USERS; `hullscan users add NAME --role operator`)"
+        )
+    return None
 
 
 def register(app: typer.Typer) -> None:

@@ -6,8 +6,30 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import BaseModel, Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+Role = Literal["operator", "reviewer"]
+"""What a user may do: operators run the cell and write; reviewers read."""
+
+RESERVED_VIEWER_NAME = "hullscan-viewer"
+"""The 3D page's own read-only identity; no configured user may take it."""
+
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "::1", "localhost"})
+"""Bind addresses only this host can reach."""
+
+
+class UserEntry(BaseModel):
+    """A configured user: a name recorded on what they do, a role and their token's digest.
+
+    ``hullscan users add NAME --role ROLE`` prints a new token and this entry.
+    """
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
+    role: Role
+    token_sha256: str = Field(
+        pattern=r"^[0-9a-f]{64}$", description="SHA-256 (hex) of the user's bearer token."
+    )
 
 
 class Settings(BaseSettings):
@@ -59,13 +81,44 @@ class Settings(BaseSettings):
     api_port: int = Field(8000, ge=1, le=65535)
     viewer_host: str = "127.0.0.1"
     viewer_port: int = Field(8080, ge=1, le=65535)
-    auth_tokens: list[str] = Field(
+    users: list[UserEntry] = Field(
         default_factory=list,
-        description="Bearer tokens accepted for writes; empty list = writes are open.",
+        description="Users with their role and token digest; with none (and no auth_tokens) "
+        "every request is allowed, which `hullscan run` accepts only on a loopback address.",
+    )
+    auth_tokens: list[SecretStr] = Field(
+        default_factory=list,
+        description="Shorthand: plain bearer tokens of operators named token-1, token-2, ...",
+    )
+    session_secret: SecretStr | None = Field(
+        None,
+        description="Key that signs login sessions; a random one per process when unset "
+        "(sessions then end when the service restarts).",
+    )
+    session_max_age_s: int = Field(
+        12 * 3600, gt=0, description="How long a login session lasts [s]."
+    )
+    cookie_secure: bool = Field(
+        False, description="Send the session cookie only over HTTPS (set behind TLS)."
+    )
+    allowed_origins: list[str] = Field(
+        default_factory=list,
+        description="Browser origins, besides the service's own, whose cookie-carrying "
+        "writes and viewer connections are accepted (e.g. https://hullscan.example).",
     )
     require_services: bool = Field(
         False, description="Tests: fail instead of skip when PostgreSQL/Redis/Chromium are missing."
     )
+
+    @model_validator(mode="after")
+    def _check_users(self) -> Settings:
+        names = [u.name for u in self.users]
+        if len(set(names)) != len(names):
+            raise ValueError("users: every name must be unique")
+        for name in names:
+            if name == RESERVED_VIEWER_NAME or name.startswith("token-"):
+                raise ValueError(f"users: the name {name!r} is reserved")
+        return self
 
     @model_validator(mode="after")
     def _derive_paths(self) -> Settings:
@@ -74,6 +127,11 @@ class Settings(BaseSettings):
         if self.artifact_dir is None:
             self.artifact_dir = self.data_dir / "artifacts"
         return self
+
+    @property
+    def auth_enabled(self) -> bool:
+        """Whether requests need a credential (some user or token is configured)."""
+        return bool(self.users or self.auth_tokens)
 
     @property
     def resolved_database_url(self) -> str:

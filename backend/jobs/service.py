@@ -51,6 +51,7 @@ def submit(
     timeout_s: float | None = None,
     max_attempts: int | None = None,
     settings: Settings | None = None,
+    created_by: str | None = None,
 ) -> Job:
     """Validate and insert a job in state ``queued`` (committed).
 
@@ -64,6 +65,7 @@ def submit(
         timeout_s: Wall-clock limit in [s]; ``settings.job_timeout_s`` when omitted.
         max_attempts: Attempts when workers die; ``settings.job_max_attempts`` when omitted.
         settings: The service's settings (defaults read from the environment when omitted).
+        created_by: The user submitting it, recorded on the row.
 
     Raises:
         UnknownJobKindError, InvalidJobParamsError, InvalidInputError: Bad input (HTTP 422).
@@ -87,6 +89,7 @@ def submit(
         timeout_s=timeout_s,
         max_attempts=attempts,
         created_at=utcnow(),
+        created_by=created_by,
     )
     session.add(job)
     session.commit()
@@ -163,8 +166,8 @@ def list_jobs(
     return items, int(count)
 
 
-def request_cancel(session: Session, *, job_id: str) -> Job:
-    """Cancel a job.
+def request_cancel(session: Session, *, job_id: str, by: str | None = None) -> Job:
+    """Cancel a job (``by``: the user asking, recorded on the row).
 
     A queued job becomes ``cancelled`` at once; a running one gets ``cancel_requested`` and its
     worker stops at the next ``check_cancelled``.
@@ -181,6 +184,7 @@ def request_cancel(session: Session, *, job_id: str) -> Job:
             cancel_requested=True,
             finished_at=utcnow(),
             message="cancelled before it started",
+            cancelled_by=by,
         )
         .execution_options(synchronize_session=False)
     )
@@ -188,7 +192,7 @@ def request_cancel(session: Session, *, job_id: str) -> Job:
         res = session.execute(
             sa.update(Job)
             .where(Job.id == job_id, Job.state == JobState.running)
-            .values(cancel_requested=True)
+            .values(cancel_requested=True, cancelled_by=by)
             .execution_options(synchronize_session=False)
         )
     session.commit()

@@ -6,6 +6,7 @@ async function api(path, params) {
   const url = new URL(API + path, location.origin);
   for (const [k, v] of Object.entries(params || {})) if (v !== undefined && v !== "") url.searchParams.set(k, v);
   const r = await fetch(url);
+  if (r.status === 401) { toLogin(); throw new Error("log in to see this page"); }
   const body = await r.json().catch(() => ({}));
   if (!r.ok) throw new Error(body.detail || `${r.status} ${r.statusText}`);
   return body;
@@ -26,10 +27,15 @@ function fmtTime(iso) {
   return d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "medium" });
 }
 
+// The login page, coming back here afterwards.
+function toLogin() {
+  location.assign(`/login?next=${encodeURIComponent(location.pathname + location.search)}`);
+}
+
 async function viewerUrl() {
   try {
     const cfg = await (await fetch("/ui/config.json")).json();
-    return `${location.protocol}//${location.hostname}:${cfg.viewer_port}/`;
+    return new URL(cfg.viewer, location.origin).href;
   } catch (e) { return null; }
 }
 

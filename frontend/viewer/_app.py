@@ -21,6 +21,7 @@ from backend.perception import Capture
 from . import _geometry as geo
 from ._client import ApiClient
 from ._display import DisplayDetail
+from ._identity import event_session
 from ._roi import RoiEditor
 from ._scene import (
     RobotView,
@@ -103,9 +104,9 @@ class OperatorApp:
             self.roi_md = gui.add_markdown("No capture yet.")
             self.preview = gui.add_image(np.zeros((36, 64, 3), np.uint8), label="RGB")
 
-        self.scene_dd.on_update(lambda _: self.run_action("scene", self._load_world))
-        self.station_dd.on_update(lambda _: self.run_action("scene", self._load_world))
-        self.capture_btn.on_click(lambda _: self.run_action("capture", self._capture))
+        self.scene_dd.on_update(lambda e: self.run_action("scene", self._load_world, e))
+        self.station_dd.on_update(lambda e: self.run_action("scene", self._load_world, e))
+        self.capture_btn.on_click(lambda e: self.run_action("capture", self._capture, e))
         self.draw_cb.on_update(lambda _: self._set_draw_mode(self.draw_cb.value))
         self.close_btn.on_click(lambda _: self._edit_roi(lambda r: r.close()))
         self.undo_btn.on_click(lambda _: self._edit_roi(lambda r: r.undo()))
@@ -136,13 +137,19 @@ class OperatorApp:
         prefix = "**Error:** " if error else "**Status:** "
         self.status.content = prefix + text
 
-    def run_action(self, name: str, fn: Callable[[], None]) -> None:
-        """Run ``fn`` on the worker thread; errors land in the status line, not a traceback."""
+    def run_action(self, name: str, fn: Callable[[], None], event: Any = None) -> None:
+        """Run ``fn`` on the worker thread; errors land in the status line, not a traceback.
+
+        ``event`` is the GUI event that asked for it: its browser's operator is who the API
+        calls of ``fn`` act as (see ``_identity``).
+        """
+        session = event_session(self.server, event)
 
         def wrapped() -> None:
             self.busy = True
             try:
-                fn()
+                with self.api.acting_as(session):
+                    fn()
             except ViewerError as exc:
                 self.set_status(f"{name}: {exc}", error=True)
             except Exception as exc:  # a GUI must report, never die

@@ -12,6 +12,7 @@ import threading
 import time
 import zipfile
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,22 +49,51 @@ class ApiClient:
 
     Args:
         base_url: ``http://host:port`` of the API.
-        token: Bearer token sent with every request, if the service requires one.
+        token: Bearer token of the page's own reads (its start-up, shared views), if the
+            service requires one, or a callable giving a fresh one for each request.
+            What a browser asks for goes with that browser's
+            operator's credential instead (:meth:`acting_as`).
         timeout_s: Per-request timeout [s] (event streams have no read timeout).
     """
 
-    def __init__(self, base_url: str, *, token: str | None = None, timeout_s: float = 30.0):
-        headers = {"Authorization": f"Bearer {token}"} if token else {}
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        token: str | Callable[[], str] | None = None,
+        timeout_s: float = 30.0,
+    ):
         self.base_url = base_url.rstrip("/")
-        self._http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout_s)
+        self._token = token
+        self._http = httpx.Client(base_url=self.base_url, timeout=timeout_s)
         self._lock = threading.Lock()
+        self._acting = threading.local()
 
     def close(self) -> None:
         self._http.close()
 
+    @contextmanager
+    def acting_as(self, token: str | None) -> Iterator[None]:
+        """Within the block, this thread's requests carry ``token`` (an operator's session).
+
+        ``None`` keeps the page's own token: when auth is on, that one only reads.
+        """
+        before = getattr(self._acting, "token", None)
+        self._acting.token = token
+        try:
+            yield
+        finally:
+            self._acting.token = before
+
+    def _auth(self) -> dict[str, str]:
+        token = getattr(self._acting, "token", None) or self._token
+        if callable(token):
+            token = token()
+        return {"Authorization": f"Bearer {token}"} if token else {}
+
     def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         try:
-            r = self._http.request(method, path, **kwargs)
+            r = self._http.request(method, path, headers=self._auth(), **kwargs)
         except httpx.HTTPError as exc:
             raise ApiError(
                 f"{method} {path}: cannot reach the API at {self.base_url}: {exc}"
@@ -153,7 +183,9 @@ class ApiClient:
         """The job's events from ``GET /jobs/{id}/events`` (SSE) until its final state."""
         timeout = httpx.Timeout(10.0, read=None)
         try:
-            with self._http.stream("GET", f"/api/v1/jobs/{job_id}/events", timeout=timeout) as r:
+            with self._http.stream(
+                "GET", f"/api/v1/jobs/{job_id}/events", timeout=timeout, headers=self._auth()
+            ) as r:
                 if r.status_code >= 400:
                     r.read()
                     raise ApiError(

@@ -27,8 +27,9 @@ class PanelContext(Protocol):
     @property
     def server(self) -> viser.ViserServer: ...
 
-    def run_action(self, name: str, fn: Callable[[], None]) -> None:
-        """Run ``fn`` on the worker thread; its errors go to the status line."""
+    def run_action(self, name: str, fn: Callable[[], None], event: Any = None) -> None:
+        """Run ``fn`` on the worker thread, acting as ``event``'s operator; errors go to the
+        status line."""
         ...
 
 

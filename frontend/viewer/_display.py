@@ -82,7 +82,7 @@ class DisplayDetail:
         )
         self.configure_lighting()
         for control in (self.full_res, self.max_points, self.max_faces):
-            control.on_update(lambda _: ctx.run_action("display", self.redraw))
+            control.on_update(lambda e: ctx.run_action("display", self.redraw, e))
         self.lighting.on_update(lambda _: self.configure_lighting())
 
     # Budgets ---------------------------------------------------------------------------

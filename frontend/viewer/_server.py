@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -47,16 +48,23 @@ def api_base_url(settings: Settings) -> str:
     return f"http://{host}:{settings.api_port}"
 
 
-def start_viewer(settings: Settings, *, api_url: str | None = None) -> ViewerHandle:
+def start_viewer(
+    settings: Settings,
+    *,
+    api_url: str | None = None,
+    token: str | Callable[[], str] | None = None,
+) -> ViewerHandle:
     """Start the 3D operator page on ``settings.viewer_host:viewer_port``; does not block.
 
-    The page talks to the API at ``http://{api_host}:{api_port}`` (or ``api_url``), with
-    ``settings.auth_tokens[0]`` as bearer token when tokens are configured. It may start
-    before the API listens: it waits for ``/healthz`` in the background.
+    Browsers reach it through the API's ``/viewer`` route, which checks their login and
+    Origin and passes on their operator's session; the page acts with that session. It may
+    start before the API listens: it waits for ``/healthz`` in the background.
 
     Args:
-        settings: Service settings (viewer and API addresses, tokens).
+        settings: Service settings (viewer and API addresses).
         api_url: Override of the API address.
+        token: The page's own read-only credential when auth is on (a string, or a
+            callable giving a fresh one per request).
     """
     import viser
 
@@ -64,7 +72,6 @@ def start_viewer(settings: Settings, *, api_url: str | None = None) -> ViewerHan
     from ._client import ApiClient
 
     base = api_url or api_base_url(settings)
-    token = settings.auth_tokens[0] if settings.auth_tokens else None
     server = viser.ViserServer(
         host=settings.viewer_host, port=settings.viewer_port, label="hullscan", verbose=False
     )

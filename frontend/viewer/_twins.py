@@ -99,8 +99,8 @@ class TwinHistoryPanel:
             self.choice = gui.add_dropdown("Twin", options=(NONE,))
             self.open_btn = gui.add_button("Open twin", disabled=True)
             self.md = gui.add_markdown("Lists the twins of the part in *Part QR*.")
-        self.list_btn.on_click(lambda _: ctx.run_action("part's twins", self.refresh))
-        self.open_btn.on_click(lambda _: ctx.run_action("open twin", self.open_selected))
+        self.list_btn.on_click(lambda e: ctx.run_action("part's twins", self.refresh, e))
+        self.open_btn.on_click(lambda e: ctx.run_action("open twin", self.open_selected, e))
 
     def refresh(self) -> None:
         """List the twins of the part whose QR payload is in the *Part QR* field."""

@@ -15,6 +15,7 @@ import numpy as np
 import viser
 
 from . import _geometry as geo
+from ._identity import event_session
 from ._results import PlanView, TwinView, fetch_plan, fetch_twin, tcp_positions
 from ._scene import polyline_segments, reset_group
 from ._twins import TwinHistoryPanel
@@ -74,9 +75,9 @@ class WorkflowPanels:
             self.colorbar_md = gui.add_markdown("")
             self.pick_md = gui.add_markdown("Twin not available yet.")
             self.history = TwinHistoryPanel(ctx, show_twin=self.show_twin)
-        self.plan_btn.on_click(lambda _: ctx.run_action("plan", self._plan))
-        self.scan_btn.on_click(lambda _: ctx.run_action("scan", self._scan))
-        self.cancel_btn.on_click(lambda _: self._cancel())
+        self.plan_btn.on_click(lambda e: ctx.run_action("plan", self._plan, e))
+        self.scan_btn.on_click(lambda e: ctx.run_action("scan", self._scan, e))
+        self.cancel_btn.on_click(self._cancel)
         self.show_normals.on_update(lambda _: self._toggle_normals())
         self.twin: TwinView | None = None
         self.layer.on_update(lambda _: self._show_layer())
@@ -265,10 +266,11 @@ class WorkflowPanels:
                 thickness=0.003,
             )
 
-    def _cancel(self) -> None:
+    def _cancel(self, event: Any) -> None:
         if self.scan_job is not None:
             try:
-                self.ctx.api.cancel_job(self.scan_job)
+                with self.ctx.api.acting_as(event_session(self.ctx.server, event)):
+                    self.ctx.api.cancel_job(self.scan_job)
             except ViewerError as exc:
                 self.ctx.set_status(str(exc), error=True)
 

@@ -15,6 +15,7 @@ import httpx
 import pytest
 import uvicorn
 from fastapi.testclient import TestClient
+from starlette.testclient import WebSocketDenialResponse
 from typer.testing import CliRunner
 
 from backend.api import create_app
@@ -225,7 +226,11 @@ def test_write_auth_and_websocket(tmp_path: Path) -> None:
         r = c.post("/api/v1/jobs", json=body, headers=auth)
         assert r.status_code == 201 and r.json()["state"] == "queued"
         job_id = r.json()["id"]
-        with c.websocket_connect(f"/api/v1/jobs/{job_id}/ws") as ws:
+        assert r.json()["created_by"] == "token-1"
+        assert c.get(f"/api/v1/jobs/{job_id}").status_code == 401
+        with pytest.raises(WebSocketDenialResponse):
+            c.websocket_connect(f"/api/v1/jobs/{job_id}/ws").__enter__()
+        with c.websocket_connect(f"/api/v1/jobs/{job_id}/ws", headers=auth) as ws:
             first = ws.receive_json()
             assert first["type"] == "state" and first["state"] == "queued"
             assert c.post(f"/api/v1/jobs/{job_id}/cancel", headers=auth).status_code == 200

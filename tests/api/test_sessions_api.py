@@ -125,13 +125,14 @@ def test_session_of_an_unknown_part_is_404_and_stores_nothing(client: TestClient
     assert _count(client, "inspection_sessions") == 0
 
 
-def test_writes_need_the_token_and_reads_do_not(client: TestClient) -> None:
+def test_writes_and_reads_need_the_token(client: TestClient) -> None:
     s = _new_session(client)
     bad = {"Authorization": "Bearer wrong"}
     for path in ("/sessions", f"/sessions/{s['id']}/stations", f"/sessions/{s['id']}/finish"):
         _problem(client.post(f"{API}{path}", json={}, headers=bad), 401)
     assert _count(client, "inspection_sessions") == 1 and _count(client, "stations") == 0
-    assert client.get(f"{API}/sessions", headers=bad).status_code == 200
+    _problem(client.get(f"{API}/sessions", headers=bad), 401)
+    assert s["created_by"] == "token-1"
     assert client.get(f"{API}/sessions/{s['id']}").json()["finished_at"] is None
 
 

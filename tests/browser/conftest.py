@@ -6,6 +6,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,48 +42,60 @@ class Cell:
     http: httpx.Client
 
 
-@pytest.fixture(scope="module")
-def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
+@contextmanager
+def running_service(settings: Any) -> Iterator[tuple[str, Any]]:
+    """The API (uvicorn, in a thread) and the viewer as ``hullscan run`` starts them.
+
+    Yields the API's URL and the viewer handle once ``/healthz`` answers.
+    """
     import uvicorn
 
     from backend.api import create_app
-    from backend.core.settings import Settings
+    from backend.api.auth import VIEWER_PRINCIPAL, issue_session
     from backend.db.migrate import upgrade
-    from frontend import mount_static
     from frontend.viewer import start_viewer
 
-    data = tmp_path_factory.mktemp("cell")
-    settings = Settings(data_dir=data, api_port=free_port(), viewer_port=free_port(), job_workers=1)
     upgrade(settings.resolved_database_url)
-    app = create_app(settings)
-    if not any(getattr(r, "path", None) == "/ui/config.json" for r in app.routes):
-        mount_static(app)
     server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=settings.api_port, log_level="warning")
+        uvicorn.Config(
+            create_app(settings), host="127.0.0.1", port=settings.api_port, log_level="warning"
+        )
     )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
-    viewer = start_viewer(settings)
+    token = (lambda: issue_session(settings, VIEWER_PRINCIPAL)) if settings.auth_enabled else None
+    viewer = start_viewer(settings, token=token)
     api_url = f"http://127.0.0.1:{settings.api_port}"
-    http = httpx.Client(base_url=api_url, timeout=30.0)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         try:
-            if http.get("/healthz").status_code == 200:
+            if httpx.get(f"{api_url}/healthz").status_code == 200:
                 break
         except httpx.HTTPError:
             time.sleep(0.2)
-    part = http.post(
-        "/api/v1/parts", json={"name": "Hull section 01", "markers": [{"payload": PART_QR}]}
-    )
-    assert part.status_code == 201, part.text
     try:
-        yield Cell(api_url, viewer.url, viewer, part.json()["id"], http)
+        yield api_url, viewer
     finally:
         viewer.stop()
         server.should_exit = True
         thread.join(timeout=30)
-        http.close()
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
+    from backend.core.settings import Settings
+
+    data = tmp_path_factory.mktemp("cell")
+    settings = Settings(data_dir=data, api_port=free_port(), viewer_port=free_port(), job_workers=1)
+    with (
+        running_service(settings) as (api_url, viewer),
+        httpx.Client(base_url=api_url, timeout=30.0) as http,
+    ):
+        part = http.post(
+            "/api/v1/parts", json={"name": "Hull section 01", "markers": [{"payload": PART_QR}]}
+        )
+        assert part.status_code == 201, part.text
+        yield Cell(api_url, viewer.url, viewer, part.json()["id"], http)
 
 
 @pytest.fixture

@@ -37,7 +37,7 @@ def test_assets_config_and_api_still_served(client: TestClient) -> None:
     assert "function api(" in client.get("/static/app.js").text
     assert client.get("/static/style.css").status_code == 200
     assert client.get("/static/../web.py").status_code == 404
-    assert client.get("/ui/config.json").json() == {"viewer_port": 8123, "api": "/api/v1"}
+    assert client.get("/ui/config.json").json() == {"viewer": "/viewer/", "api": "/api/v1"}
     assert client.get("/healthz").json() == {"status": "ok"}
     assert client.get("/api/v1/parts").json()["count"] == 0
     assert client.get("/docs").status_code == 200

@@ -9,7 +9,8 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, UploadFile
 from fastapi.responses import Response
 
-from backend.api.deps import IdPath, IdQuery, OffsetQuery, ServicesDep, SessionDep, WriteAuth
+from backend.api.auth import OperatorDep, recorded_name
+from backend.api.deps import IdPath, IdQuery, OffsetQuery, ServicesDep, SessionDep
 from backend.api.schemas import IdStr
 from backend.api.schemas.captures import CapturePublic, CapturesPublic, SimulatedCaptureCreate
 from backend.db import crud
@@ -34,10 +35,11 @@ def _read_limited(upload: UploadFile, limit: int, field: str) -> bytes:
     return bytes(buf)
 
 
-@router.post("", status_code=201, dependencies=[WriteAuth])
+@router.post("", status_code=201)
 def upload_capture(
     services: ServicesDep,
     session: SessionDep,
+    who: OperatorDep,
     rgb: Annotated[UploadFile, File(description="rgb.png: 8-bit RGB")],
     depth: Annotated[UploadFile, File(description="depth.png: 16-bit depth units")],
     camera: Annotated[UploadFile, File(description="camera.json")],
@@ -65,13 +67,14 @@ def upload_capture(
         session_id=session_id,
         station_id=station_id,
     )
+    row.created_by = recorded_name(who)
     session.commit()
     return CapturePublic.model_validate(row)
 
 
-@router.post("/simulate", status_code=202, dependencies=[WriteAuth])
+@router.post("/simulate", status_code=202)
 def simulate_capture(
-    body: SimulatedCaptureCreate, services: ServicesDep, session: SessionDep
+    body: SimulatedCaptureCreate, services: ServicesDep, session: SessionDep, who: OperatorDep
 ) -> dict[str, str]:
     """Take a capture in the simulated cell; returns the ``sim.capture`` job to follow."""
     job = job_service.submit(
@@ -80,6 +83,7 @@ def simulate_capture(
         params=body.model_dump(),
         part_id=body.part_id,
         settings=services.settings,
+        created_by=recorded_name(who),
     )
     session.commit()
     services.jobs.enqueue(job.id)

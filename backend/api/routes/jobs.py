@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, s
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
+from backend.api.auth import OperatorDep, recorded_name
 from backend.api.deps import (
     IdPath,
     IdQuery,
@@ -17,7 +18,6 @@ from backend.api.deps import (
     Services,
     ServicesDep,
     SessionDep,
-    WriteAuth,
 )
 from backend.api.schemas import SafeStr
 from backend.api.schemas.constraints import column_length
@@ -37,8 +37,10 @@ KEEPALIVE_S = 2.0
 """Silence after which an event stream re-reads the job row and sends a keep-alive, in [s]."""
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, dependencies=[WriteAuth])
-def create_job(body: JobCreate, session: SessionDep, services: ServicesDep) -> JobPublic:
+@router.post("", status_code=status.HTTP_201_CREATED)
+def create_job(
+    body: JobCreate, session: SessionDep, services: ServicesDep, who: OperatorDep
+) -> JobPublic:
     """Submit a job; it starts as ``queued``."""
     job = service.submit(
         session,
@@ -47,6 +49,7 @@ def create_job(body: JobCreate, session: SessionDep, services: ServicesDep) -> J
         part_id=body.part_id,
         timeout_s=body.timeout_s,
         settings=services.settings,
+        created_by=recorded_name(who),
     )
     services.jobs.enqueue(job.id)
     return JobPublic.model_validate(job)
@@ -89,10 +92,12 @@ def read_job(job_id: IdPath, session: SessionDep) -> JobPublic:
     return JobPublic.model_validate(service.get_job(session, job_id=job_id))
 
 
-@router.post("/{job_id}/cancel", dependencies=[WriteAuth])
-def cancel_job(job_id: IdPath, session: SessionDep, services: ServicesDep) -> JobPublic:
+@router.post("/{job_id}/cancel")
+def cancel_job(
+    job_id: IdPath, session: SessionDep, services: ServicesDep, who: OperatorDep
+) -> JobPublic:
     """Cancel a queued job now, or ask a running one to stop (409 once it finished)."""
-    job = service.request_cancel(session, job_id=job_id)
+    job = service.request_cancel(session, job_id=job_id, by=recorded_name(who))
     services.jobs.events.publish(state_event(job))
     return JobPublic.model_validate(job)
 

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
+from backend.api.auth import OperatorDep, recorded_name
 from backend.api.deps import IdPath, OffsetQuery, SessionDep, WriteAuth
 from backend.api.schemas import SafeStr
 from backend.api.schemas.parts import (
@@ -34,10 +35,11 @@ def _history(session: SessionDep, part: Part) -> PartHistoryPublic:
     )
 
 
-@router.post("", status_code=201, dependencies=[WriteAuth])
-def create_part(body: PartCreate, session: SessionDep) -> PartPublic:
+@router.post("", status_code=201)
+def create_part(body: PartCreate, session: SessionDep, who: OperatorDep) -> PartPublic:
     """Register a part with the QR markers stuck on it."""
     part = crud.create_part(session, name=body.name, description=body.description)
+    part.created_by = recorded_name(who)
     for m in body.markers:
         crud.add_marker(session, part_id=part.id, payload=m.payload, label=m.label, size_m=m.size_m)
     session.commit()

@@ -7,6 +7,7 @@ from typing import Annotated
 import sqlalchemy as sa
 from fastapi import APIRouter, Body, Query
 
+from backend.api.auth import OperatorDep, recorded_name
 from backend.api.deps import IdPath, IdQuery, OffsetQuery, SessionDep, WriteAuth
 from backend.api.schemas.captures import CapturePublic, CapturesPublic
 from backend.api.schemas.sessions import (
@@ -29,15 +30,16 @@ router = APIRouter(tags=["sessions"])
 LimitQuery = Annotated[int, Query(ge=1, le=1000)]
 
 
-@router.post("/sessions", status_code=201, dependencies=[WriteAuth])
+@router.post("/sessions", status_code=201)
 def create_session(
-    session: SessionDep, body: Annotated[SessionCreate | None, Body()] = None
+    session: SessionDep, who: OperatorDep, body: Annotated[SessionCreate | None, Body()] = None
 ) -> SessionPublic:
     """Start an inspection session, of a known part or of one still to be identified."""
     body = body or SessionCreate()
     row = crud.create_session(
         session, part_id=body.part_id, operator=body.operator, notes=body.notes
     )
+    row.created_by = recorded_name(who)
     session.commit()
     return SessionPublic.model_validate(row)
 

@@ -30,6 +30,9 @@ class CapturePublic(BaseModel):
     part_id: str | None
     session_id: str | None
     station_id: str | None
+    created_by: str | None = Field(
+        None, description="The user who made it (null when auth is off)."
+    )
     rgb_digest: str
     depth_digest: str | None
     depth_scale_m: float | None

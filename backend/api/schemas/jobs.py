@@ -62,6 +62,10 @@ class JobPublic(BaseModel):
     error: str | None
     worker_id: str | None
     part_id: str | None
+    created_by: str | None = Field(
+        None, description="The user who submitted it (null when auth is off)."
+    )
+    cancelled_by: str | None = Field(None, description="The user who asked to cancel it.")
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None

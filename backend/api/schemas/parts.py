@@ -43,6 +43,9 @@ class PartPublic(BaseModel):
     id: str
     name: str
     description: str | None
+    created_by: str | None = Field(
+        None, description="The user who made it (null when auth is off)."
+    )
     created_at: datetime
     markers: list[MarkerPublic]
 

@@ -78,6 +78,9 @@ class SessionPublic(BaseModel):
     id: str
     part_id: str | None
     operator: str | None
+    created_by: str | None = Field(
+        None, description="The user who made it (null when auth is off)."
+    )
     notes: str | None
     started_at: datetime
     finished_at: datetime | None = Field(description="Null while the session is open.")

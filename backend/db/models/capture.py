@@ -57,6 +57,8 @@ class Capture(Base):
     depth_scale_m: Mapped[float | None] = mapped_column(sa.Float)
     intrinsics: Mapped[dict[str, Any]] = mapped_column(sa.JSON)
     T_base_camera: Mapped[list[Any] | None] = mapped_column("t_base_camera", sa.JSON)
+    created_by: Mapped[str | None] = mapped_column(sa.String(64))
+    """The user who made it (None when auth is off)."""
     T_base_flange: Mapped[list[Any] | None] = mapped_column("t_base_flange", sa.JSON)
     joint_positions: Mapped[list[float] | None] = mapped_column(sa.JSON)
     source: Mapped[CaptureSource] = mapped_column(

@@ -29,6 +29,8 @@ class InspectionSession(Base):
         sa.String(32), sa.ForeignKey("parts.id", ondelete="CASCADE"), index=True
     )
     operator: Mapped[str | None] = mapped_column(sa.String(128))
+    created_by: Mapped[str | None] = mapped_column(sa.String(64))
+    """The user who made it (None when auth is off)."""
     notes: Mapped[str | None] = mapped_column(sa.Text)
     started_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
     finished_at: Mapped[datetime | None] = mapped_column()

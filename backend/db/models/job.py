@@ -53,6 +53,10 @@ class Job(Base):
     result: Mapped[dict[str, Any] | None] = mapped_column(sa.JSON)
     error: Mapped[str | None] = mapped_column(sa.Text)
     worker_id: Mapped[str | None] = mapped_column(sa.String(128))
+    created_by: Mapped[str | None] = mapped_column(sa.String(64))
+    """The user who submitted it (None when auth is off)."""
+    cancelled_by: Mapped[str | None] = mapped_column(sa.String(64))
+    """The user who asked for its cancellation."""
     part_id: Mapped[str | None] = mapped_column(
         sa.String(32), sa.ForeignKey("parts.id", ondelete="SET NULL"), index=True
     )

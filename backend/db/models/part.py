@@ -27,6 +27,8 @@ class Part(Base):
     id: Mapped[str] = mapped_column(sa.String(32), primary_key=True, default=new_id)
     name: Mapped[str] = mapped_column(sa.String(200), index=True)
     description: Mapped[str | None] = mapped_column(sa.Text)
+    created_by: Mapped[str | None] = mapped_column(sa.String(64))
+    """The user who made it (None when auth is off)."""
     created_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
 
     markers: Mapped[list[QrMarker]] = relationship(
