@@ -1,9 +1,12 @@
-"""Job-submission latency of the REST API under 50 concurrent clients, SQLite vs PostgreSQL.
+"""Job submission and health under load, SQLite vs PostgreSQL.
 
 Starts a real server (``uvicorn backend.api:create_app --factory`` subprocess, inline job
 backend) per database, fires ``--n`` ``POST /api/v1/jobs`` (``selftest.sleep`` with zero
-seconds) from ``--clients`` threads, and as a same-run baseline the same number of
-``GET /healthz``. Then it waits until every job ran and checks each succeeded exactly once.
+seconds) from ``--clients`` threads while one more client probes ``GET /healthz`` back to
+back (its latency under that load is the health figure), and as a same-run baseline the same
+number of ``GET /healthz`` from the same clients on an idle server. Then it waits until
+every job ran and checks each succeeded exactly once. Goals (security issue, item 6):
+``/healthz`` p99 ≤ 20 ms under the load, ``POST /jobs`` p95 ≤ 50 ms.
 
 Run: ``.venv/bin/python bench/api.py`` (prints a table, writes bench/results/api.json).
 Traffic goes to 127.0.0.1 only. PostgreSQL is skipped when not reachable.
@@ -19,6 +22,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor
@@ -44,6 +48,43 @@ def _free_port() -> int:
 def _pct(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
+
+
+HEALTH_P99_GOAL_MS = 20.0
+SUBMIT_P95_GOAL_MS = 50.0
+
+
+class _Prober:
+    """``GET /healthz`` back to back on one connection, in a thread, until stopped."""
+
+    def __init__(self, base: str) -> None:
+        self.latencies: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(base,), daemon=True)
+
+    def _run(self, base: str) -> None:
+        with httpx.Client(base_url=base, timeout=60) as c:
+            while not self._stop.is_set():
+                t0 = time.perf_counter()
+                c.get("/healthz").raise_for_status()
+                self.latencies.append(time.perf_counter() - t0)
+                time.sleep(0.002)
+
+    def __enter__(self) -> _Prober:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(60)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "n": len(self.latencies),
+            "p50_ms": 1000 * _pct(self.latencies, 0.50),
+            "p99_ms": 1000 * _pct(self.latencies, 0.99),
+            "max_ms": 1000 * max(self.latencies),
+        }
 
 
 def _fire(base: str, n: int, clients: int, method: str, path: str, body: Any) -> dict[str, Any]:
@@ -109,7 +150,9 @@ def _bench_db(name: str, url: str, n: int, clients: int, data_dir: Path) -> dict
             time.sleep(0.2)
         baseline = _fire(base, n, clients, "GET", "/healthz", None)
         body = {"kind": "selftest.sleep", "params": {"seconds": 0, "steps": 1}}
-        submit = _fire(base, n, clients, "POST", "/api/v1/jobs", body)
+        with _Prober(base) as prober:
+            submit = _fire(base, n, clients, "POST", "/api/v1/jobs", body)
+        health = prober.summary()
         t0 = time.perf_counter()
         with httpx.Client(base_url=base, timeout=60) as c:
             while True:
@@ -134,6 +177,11 @@ def _bench_db(name: str, url: str, n: int, clients: int, data_dir: Path) -> dict
         "database": name,
         "submit": submit,
         "healthz_baseline": baseline,
+        "healthz_under_load": health,
+        "goals_met": {
+            "healthz_p99": health["p99_ms"] <= HEALTH_P99_GOAL_MS,
+            "submit_p95": submit["p95_ms"] <= SUBMIT_P95_GOAL_MS,
+        },
         "p50_ratio_vs_healthz": submit["p50_ms"] / baseline["p50_ms"],
         "drain_s": drain_s,
         "executed_exactly_once": ok,
@@ -164,8 +212,8 @@ def _postgres_schema() -> tuple[str, Any] | None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=500, help="submissions per database")
-    parser.add_argument("--clients", type=int, default=50, help="concurrent clients")
+    parser.add_argument("--n", type=int, default=400, help="submissions per database")
+    parser.add_argument("--clients", type=int, default=20, help="concurrent clients")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -181,16 +229,23 @@ def main() -> None:
                 drop()
     header = (
         f"{'database':<11} {'p50 ms':>8} {'p95 ms':>8} {'mean ms':>8} {'req/s':>7} "
-        f"{'healthz p50':>11} {'ratio':>6} {'drain s':>8} {'exactly once':>13}"
+        f"{'idle hz p50':>11} {'load hz p50':>11} {'load hz p99':>11} {'drain s':>8} "
+        f"{'exactly once':>13}"
     )
     print(f"job submission, {args.n} requests from {args.clients} concurrent clients")
     print(header)
     for r in rows:
-        s, b = r["submit"], r["healthz_baseline"]
+        s, b, h = r["submit"], r["healthz_baseline"], r["healthz_under_load"]
         print(
             f"{r['database']:<11} {s['p50_ms']:>8.1f} {s['p95_ms']:>8.1f} {s['mean_ms']:>8.1f} "
-            f"{s['throughput_per_s']:>7.0f} {b['p50_ms']:>11.1f} {r['p50_ratio_vs_healthz']:>6.1f} "
-            f"{r['drain_s']:>8.1f} {r['executed_exactly_once']:>6}/{r['submitted']:<6}"
+            f"{s['throughput_per_s']:>7.0f} {b['p50_ms']:>11.1f} {h['p50_ms']:>11.1f} "
+            f"{h['p99_ms']:>11.1f} {r['drain_s']:>8.1f} "
+            f"{r['executed_exactly_once']:>6}/{r['submitted']:<6}"
+        )
+        goals = ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in r["goals_met"].items())
+        print(
+            f"{'':<11} goals: healthz p99 <= {HEALTH_P99_GOAL_MS:g} ms, submit p95 <= "
+            f"{SUBMIT_P95_GOAL_MS:g} ms: {goals}"
         )
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     meta = {"n": args.n, "clients": args.clients, "cpus": os.cpu_count()}

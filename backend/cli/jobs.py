@@ -242,9 +242,23 @@ def cancel(job_id: str, api: ApiOpt = None, token: TokenOpt = None) -> None:
 
 
 @app.command()
-def kinds(api: ApiOpt = None) -> None:
+def resume(job_id: str, api: ApiOpt = None, token: TokenOpt = None) -> None:
+    """Resume a robot-motion job interrupted by a worker crash, once the robot is safe."""
+    job = _Api(api, token).request("POST", f"/jobs/{job_id}/resume")
+    typer.echo(f"{job_id}: {job['state']} ({job['message']})")
+
+
+@app.command()
+def abort(job_id: str, api: ApiOpt = None, token: TokenOpt = None) -> None:
+    """Abort a robot-motion job interrupted by a worker crash."""
+    job = _Api(api, token).request("POST", f"/jobs/{job_id}/abort")
+    typer.echo(f"{job_id}: {job['state']} ({job['error']})")
+
+
+@app.command()
+def kinds(api: ApiOpt = None, token: TokenOpt = None) -> None:
     """List the registered job kinds and their params."""
-    page = _Api(api, None).request("GET", "/jobs/kinds")
+    page = _Api(api, token).request("GET", "/jobs/kinds")
     for k in page["data"]:
         props = k["params_schema"].get("properties", {})
         typer.echo(f"{k['name']}: {k['description']}")

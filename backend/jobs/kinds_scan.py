@@ -68,7 +68,7 @@ class ScanStoppedError(JobError):
     """The scan ended with a protective stop (the job fails with this reason)."""
 
 
-@job_kind("scan", params=ScanParams)
+@job_kind("scan", params=ScanParams, moves_robot=True)
 def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     """Execute a raster plan as a force-controlled contact scan in the simulated cell."""
     from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration

@@ -19,6 +19,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from backend.core.clock import as_utc, utcnow
 from backend.db import Job, JobState, session_scope
 
+from .registry import moves_robot
+
 log = logging.getLogger(__name__)
 
 CLAIM_RETRIES = 8
@@ -189,17 +191,18 @@ def recover(
 ) -> Job | None:
     """Handle a running attempt whose worker is gone (no heartbeat, process died).
 
-    A job whose cancel was requested becomes ``cancelled``; one with attempts left goes back to
-    ``queued``; otherwise it ``failed`` with ``reason`` as the error.
+    A job whose cancel was requested becomes ``cancelled``; one that drives the robot becomes
+    ``interrupted`` and waits for an operator (:func:`interrupted_values`); one with attempts
+    left goes back to ``queued``; otherwise it ``failed`` with ``reason`` as the error.
 
     Returns:
         The updated row, or ``None`` when the attempt had already ended.
     """
     with factory() as session:
         row = session.execute(
-            sa.select(Job.attempts, Job.max_attempts, Job.cancel_requested).where(
-                _fence(job_id, attempt)
-            )
+            sa.select(
+                Job.kind, Job.attempts, Job.max_attempts, Job.cancel_requested, Job.message
+            ).where(_fence(job_id, attempt))
         ).one_or_none()
     if row is None:
         return None
@@ -210,6 +213,8 @@ def recover(
             "finished_at": now,
             "message": f"cancelled; the worker stopped while cancelling ({reason})",
         }
+    elif moves_robot(row.kind):
+        values = interrupted_values(reason, row.message)
     elif row.attempts < row.max_attempts:
         values = {
             "state": JobState.queued,
@@ -234,7 +239,16 @@ def recover(
 def release(
     factory: sessionmaker[Session], *, job_id: str, attempt: int, reason: str
 ) -> Job | None:
-    """Put an attempt interrupted by an orderly shutdown back in the queue, uncounted."""
+    """Put an attempt interrupted by an orderly shutdown back in the queue, uncounted; a job
+    that drives the robot becomes ``interrupted`` instead (an operator decides)."""
+    with factory() as session:
+        row = session.execute(
+            sa.select(Job.kind, Job.message).where(_fence(job_id, attempt))
+        ).one_or_none()
+    if row is not None and moves_robot(row.kind):
+        return _transition(
+            factory, _fence(job_id, attempt), job_id, interrupted_values(reason, row.message)
+        )
     values = {
         "state": JobState.queued,
         "attempts": attempt - 1,
@@ -244,6 +258,21 @@ def release(
         "message": f"re-queued: {reason}",
     }
     return _transition(factory, _fence(job_id, attempt), job_id, values)
+
+
+def interrupted_values(reason: str, last_message: str | None) -> dict[str, Any]:
+    """The row values of a robot-motion job whose worker stopped: ``interrupted``, with what it
+    was doing, until an operator resumes or aborts it."""
+    where = f" at {last_message}" if last_message else ""
+    return {
+        "state": JobState.interrupted,
+        "worker_id": None,
+        "heartbeat_at": None,
+        "message": (
+            f"interrupted{where}: {reason}. The robot may have stopped anywhere: retract it to "
+            "a safe pose, then resume (the scan starts again from its approach) or abort"
+        ),
+    }
 
 
 def stale_jobs(

@@ -38,12 +38,15 @@ class JobKind:
         fn: The job function.
         params: Pydantic model of the params.
         description: First paragraph of the function's docstring.
+        moves_robot: The job drives the robot: after a worker crash it waits for an
+            operator (state ``interrupted``) instead of being re-run by itself.
     """
 
     name: str
     fn: JobFn
     params: type[BaseModel]
     description: str
+    moves_robot: bool = False
 
     def params_schema(self) -> dict[str, Any]:
         """JSON schema of the params (what ``GET /jobs/kinds`` shows)."""
@@ -56,7 +59,7 @@ _REGISTRY: dict[str, JobKind] = {}
 
 
 def job_kind(
-    name: str, *, params: type[P]
+    name: str, *, params: type[P], moves_robot: bool = False
 ) -> Callable[
     [Callable[[JobContext, P], dict[str, Any]]], Callable[[JobContext, P], dict[str, Any]]
 ]:
@@ -65,6 +68,7 @@ def job_kind(
     Args:
         name: Unique kind name, 1-64 characters.
         params: Pydantic model class of the params.
+        moves_robot: The job drives the robot (see :attr:`JobKind.moves_robot`).
 
     Returns:
         A decorator returning the function unchanged.
@@ -88,11 +92,21 @@ def job_kind(
                 raise JobError(f"job kind {name!r} is already registered by {old}")
         doc = (fn.__doc__ or "").strip().split("\n\n", 1)[0]
         _REGISTRY[name] = JobKind(
-            name=name, fn=fn, params=params, description=" ".join(doc.split())
+            name=name,
+            fn=fn,
+            params=params,
+            description=" ".join(doc.split()),
+            moves_robot=moves_robot,
         )
         return fn
 
     return decorate
+
+
+def moves_robot(name: str) -> bool:
+    """Whether the kind ``name`` drives the robot (False for an unknown kind)."""
+    kind = _REGISTRY.get(name)
+    return kind is not None and kind.moves_robot
 
 
 def get_kind(name: str) -> JobKind:

@@ -58,3 +58,13 @@ def selftest_sleep(ctx: JobContext, params: SleepParams) -> dict[str, Any]:
         "pid": os.getpid(),
         "attempt": ctx.attempt,
     }
+
+
+@job_kind("selftest.motion", params=SleepParams, moves_robot=True)
+def selftest_motion(ctx: JobContext, params: SleepParams) -> dict[str, Any]:
+    """``selftest.sleep`` handled as a job that drives the robot (it moves nothing).
+
+    It shows what happens to robot motion when its worker dies: the job becomes
+    ``interrupted`` and waits for an operator to resume or abort it.
+    """
+    return selftest_sleep(ctx, params)

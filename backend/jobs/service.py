@@ -178,7 +178,7 @@ def request_cancel(session: Session, *, job_id: str, by: str | None = None) -> J
     """
     res = session.execute(
         sa.update(Job)
-        .where(Job.id == job_id, Job.state == JobState.queued)
+        .where(Job.id == job_id, Job.state.in_([JobState.queued, JobState.interrupted]))
         .values(
             state=JobState.cancelled,
             cancel_requested=True,
@@ -199,6 +199,48 @@ def request_cancel(session: Session, *, job_id: str, by: str | None = None) -> J
     job = get_job(session, job_id=job_id)
     if res.rowcount != 1:  # type: ignore[attr-defined]
         raise JobStateConflictError(
-            f"job {job_id} already {job.state.value}; only queued or running jobs can be cancelled"
+            f"job {job_id} already {job.state.value}; only queued, interrupted or running jobs "
+            "can be cancelled"
+        )
+    return job
+
+
+def decide_interrupted(session: Session, *, job_id: str, resume: bool, by: str | None) -> Job:
+    """An operator's decision on an ``interrupted`` robot-motion job (committed).
+
+    Resume puts it back in the queue (the caller enqueues it), with one more attempt when it
+    had used them all; abort fails it. Either is recorded with ``by`` in its message.
+
+    Raises:
+        JobNotFoundError: No such job.
+        JobStateConflictError: The job is not ``interrupted`` (HTTP 409).
+    """
+    who = by or "the operator"
+    job = get_job(session, job_id=job_id)
+    if resume:
+        values: dict[str, Any] = {
+            "state": JobState.queued,
+            "progress": 0.0,
+            "max_attempts": max(job.max_attempts, job.attempts + 1),
+            "message": f"resumed by {who} after the robot was made safe; it starts again "
+            "from its approach",
+        }
+    else:
+        values = {
+            "state": JobState.failed,
+            "finished_at": utcnow(),
+            "error": f"aborted by {who} after its worker stopped during robot motion",
+        }
+    res = session.execute(
+        sa.update(Job)
+        .where(Job.id == job_id, Job.state == JobState.interrupted)
+        .values(**values)
+        .execution_options(synchronize_session=False)
+    )
+    session.commit()
+    job = get_job(session, job_id=job_id)
+    if res.rowcount != 1:  # type: ignore[attr-defined]
+        raise JobStateConflictError(
+            f"job {job_id} is {job.state.value}; only an interrupted job can be resumed or aborted"
         )
     return job

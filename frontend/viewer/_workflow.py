@@ -238,6 +238,13 @@ class WorkflowPanels:
 
     def _on_scan_event(self, ev: dict[str, Any]) -> None:
         kind = ev.get("type")
+        if kind == "state" and ev.get("state") == "interrupted":
+            # the worker stopped mid-motion: nothing moves until an operator decides
+            self.ctx.set_status(
+                f"scan interrupted: {ev.get('message')} "
+                f"(`hullscan jobs resume|abort {ev.get('job_id')}`, or Cancel)",
+                error=True,
+            )
         if kind in ("progress", "state") and ev.get("progress") is not None:
             p = float(ev["progress"])
             self.progress.value = 100.0 * p  # type: ignore[misc]

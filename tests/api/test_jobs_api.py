@@ -171,6 +171,10 @@ def test_cancel_and_conflict(api: str) -> None:
         assert _wait_final(c, job["id"], 10)["state"] == "cancelled"
         r = c.post(f"/api/v1/jobs/{job['id']}/cancel")
         assert r.status_code == 409 and "already cancelled" in r.json()["detail"]
+        for decision in ("resume", "abort"):
+            r = c.post(f"/api/v1/jobs/{job['id']}/{decision}")
+            assert r.status_code == 409 and "only an interrupted job" in r.json()["detail"]
+            assert c.post(f"/api/v1/jobs/{'0' * 32}/{decision}").status_code == 404
 
 
 def test_kinds_lists_params_schema(api: str) -> None:

@@ -16,10 +16,11 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.db.models import Job, JobState
-from backend.jobs import request_cancel, submit
+from backend.jobs import JobStateConflictError, request_cancel, submit
 from backend.jobs.events import Event
 from backend.jobs.inline import InlineBackend
 from backend.jobs.kinds import load_kinds
+from backend.jobs.service import decide_interrupted
 from tests.databases import migrated_factory
 
 from .support import collect_events, fast_settings, load, wait_for, wait_state
@@ -205,6 +206,39 @@ def test_kill_9_on_the_last_attempt_fails(pool: InlineBackend) -> None:
     done = wait_state(factory, job_id, FINAL, pool.settings.heartbeat_timeout_s + 5)
     assert done.state == JobState.failed
     assert done.error is not None and "killed by signal 9" in done.error
+
+
+def _submit_motion(backend: InlineBackend, **params: Any) -> str:
+    with backend.session_factory() as session:
+        job = submit(session, kind="selftest.motion", params=params, max_attempts=2)
+    backend.enqueue(job.id)
+    return job.id
+
+
+@pytest.mark.parametrize("resume", [True, False])
+def test_kill_9_of_robot_motion_waits_for_the_operator(pool: InlineBackend, resume: bool) -> None:
+    factory = pool.session_factory
+    job_id = _submit_motion(pool, seconds=3, steps=30)
+    running = wait_state(factory, job_id, {"running"}, 30)
+    wait_for(lambda: load(factory, job_id).progress > 0, 10, "some progress")
+    os.kill(_pid_of(running), signal.SIGKILL)
+    stopped = wait_state(factory, job_id, {"interrupted"}, pool.settings.heartbeat_timeout_s + 5)
+    assert (
+        stopped.message is not None and "step" in stopped.message and "retract" in stopped.message
+    )
+    time.sleep(2 * pool.settings.heartbeat_interval_s + 1.0)
+    still = load(factory, job_id)
+    assert still.state == JobState.interrupted and still.attempts == 1, "it was re-run by itself"
+    with factory() as session:
+        decided = decide_interrupted(session, job_id=job_id, resume=resume, by="alice")
+    if resume:
+        pool.enqueue(job_id)
+        done = wait_state(factory, job_id, FINAL, 40)
+        assert done.state == JobState.succeeded and done.attempts == 2
+    else:
+        assert decided.state == JobState.failed and "aborted by alice" in (decided.error or "")
+    with factory() as session, pytest.raises(JobStateConflictError):
+        decide_interrupted(session, job_id=job_id, resume=True, by="alice")
 
 
 def test_queued_jobs_survive_a_restart(tmp_path: Path) -> None:

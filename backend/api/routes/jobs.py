@@ -102,6 +102,28 @@ def cancel_job(
     return JobPublic.model_validate(job)
 
 
+@router.post("/{job_id}/resume")
+def resume_job(
+    job_id: IdPath, session: SessionDep, services: ServicesDep, who: OperatorDep
+) -> JobPublic:
+    """Resume an ``interrupted`` robot-motion job once the robot is safe (409 otherwise)."""
+    job = service.decide_interrupted(session, job_id=job_id, resume=True, by=recorded_name(who))
+    services.jobs.enqueue(job.id)
+    services.jobs.events.publish(state_event(job))
+    return JobPublic.model_validate(job)
+
+
+@router.post("/{job_id}/abort")
+def abort_job(
+    job_id: IdPath, session: SessionDep, services: ServicesDep, who: OperatorDep
+) -> JobPublic:
+    """Abort an ``interrupted`` robot-motion job: it fails, keeping what it stored (409
+    otherwise)."""
+    job = service.decide_interrupted(session, job_id=job_id, resume=False, by=recorded_name(who))
+    services.jobs.events.publish(state_event(job))
+    return JobPublic.model_validate(job)
+
+
 def _snapshot(services: Services, job_id: str) -> Event:
     with services.session_factory() as session:
         event: Event = state_event(service.get_job(session, job_id=job_id))

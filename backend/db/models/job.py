@@ -20,6 +20,9 @@ class JobState(enum.StrEnum):
     succeeded = "succeeded"
     failed = "failed"
     cancelled = "cancelled"
+    interrupted = "interrupted"
+    """A job that moves the robot lost its worker mid-motion: it waits for an operator to
+    resume or abort it (never restarted by itself)."""
 
     @property
     def finished(self) -> bool:
