@@ -14,8 +14,12 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/healthz")
-def healthz() -> dict[str, str]:
-    """The process is up."""
+async def healthz() -> dict[str, str]:
+    """The process is up.
+
+    Answered on the event loop itself, not in the thread pool the database routes share, so
+    it does not wait behind a burst of writes.
+    """
     return {"status": "ok"}
 
 
