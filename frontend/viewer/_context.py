@@ -56,7 +56,21 @@ class TwinHistoryContext(PanelContext, Protocol):
     def set_status(self, text: str, *, error: bool = False) -> None: ...
 
 
-class WorkflowContext(TwinHistoryContext, Protocol):
+class SessionContext(TwinHistoryContext, Protocol):
+    """The *Session* panel: also the scene and station on screen (to draw in its frame)."""
+
+    @property
+    def scene_name(self) -> str:
+        """The simulated scene chosen in the *Cell* panel."""
+        ...
+
+    @property
+    def station(self) -> int:
+        """The robot station chosen in the *Cell* panel."""
+        ...
+
+
+class WorkflowContext(SessionContext, Protocol):
     """The plan, scan and twin panels: also the capture, region, cell choice and robots."""
 
     @property
@@ -72,16 +86,6 @@ class WorkflowContext(TwinHistoryContext, Protocol):
     @property
     def part_id(self) -> str | None:
         """The part of the last capture (from its QR payload), if any."""
-        ...
-
-    @property
-    def scene_name(self) -> str:
-        """The simulated scene chosen in the *Cell* panel."""
-        ...
-
-    @property
-    def station(self) -> int:
-        """The robot station chosen in the *Cell* panel."""
         ...
 
     @property

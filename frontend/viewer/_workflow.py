@@ -18,6 +18,7 @@ from . import _geometry as geo
 from ._identity import event_session
 from ._results import PlanView, TwinView, fetch_plan, fetch_twin, tcp_positions
 from ._scene import polyline_segments, reset_group
+from ._sessions import SessionPanel
 from ._twins import TwinHistoryPanel
 from .errors import RoiEditError, ViewerError
 
@@ -75,6 +76,7 @@ class WorkflowPanels:
             self.colorbar_md = gui.add_markdown("")
             self.pick_md = gui.add_markdown("Twin not available yet.")
             self.history = TwinHistoryPanel(ctx, show_twin=self.show_twin)
+            self.session = SessionPanel(ctx, show_twin=self.show_twin)
         self.plan_btn.on_click(lambda e: ctx.run_action("plan", self._plan, e))
         self.scan_btn.on_click(lambda e: ctx.run_action("scan", self._scan, e))
         self.cancel_btn.on_click(self._cancel)
