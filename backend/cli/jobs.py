@@ -188,6 +188,7 @@ def list_(
     offset: Annotated[int, typer.Option(min=0)] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the raw JSON.")] = False,
     api: ApiOpt = None,
+    token: TokenOpt = None,
 ) -> None:
     """List jobs, newest first."""
     from rich.console import Console
@@ -200,7 +201,7 @@ def list_(
         query["kind"] = kind
     if part_id:
         query["part_id"] = part_id
-    page = _Api(api, None).request("GET", "/jobs", params=query)
+    page = _Api(api, token).request("GET", "/jobs", params=query)
     if as_json:
         typer.echo(json.dumps(page, indent=2))
         return
@@ -224,9 +225,10 @@ def show(
     job_id: str,
     as_json: Annotated[bool, typer.Option("--json", help="Print the raw JSON.")] = False,
     api: ApiOpt = None,
+    token: TokenOpt = None,
 ) -> None:
     """Show one job."""
-    job = _Api(api, None).request("GET", f"/jobs/{job_id}")
+    job = _Api(api, token).request("GET", f"/jobs/{job_id}")
     if as_json:
         typer.echo(json.dumps(job, indent=2))
     else:

@@ -118,12 +118,13 @@ def list_(
     offset: Annotated[int, typer.Option(min=0)] = 0,
     as_json: JsonOpt = False,
     api: ApiOpt = None,
+    token: TokenOpt = None,
 ) -> None:
     """List sessions, newest first."""
     query: dict[str, Any] = {"limit": limit, "offset": offset}
     if part_id:
         query["part_id"] = part_id
-    page = _Api(api, None).request("GET", "/sessions", params=query)
+    page = _Api(api, token).request("GET", "/sessions", params=query)
     if as_json:
         typer.echo(json.dumps(page, indent=2))
         return
@@ -146,9 +147,11 @@ def list_(
 
 
 @app.command()
-def show(session_id: SessionArg, as_json: JsonOpt = False, api: ApiOpt = None) -> None:
+def show(
+    session_id: SessionArg, as_json: JsonOpt = False, api: ApiOpt = None, token: TokenOpt = None
+) -> None:
     """Show a session, its stations' poses and its latest stitch."""
-    client = _Api(api, None)
+    client = _Api(api, token)
     detail = client.request("GET", f"/sessions/{session_id}")
     stitch = _latest_stitch(client, session_id)
     if as_json:

@@ -307,3 +307,19 @@ def test_users_add_prints_a_token_its_entry_accepts(tmp_path: Path) -> None:
     assert out["token"] not in json.dumps(out["entry"])
     bad = CliRunner().invoke(cli, ["users", "add", "hullscan-viewer"])
     assert bad.exit_code == 2 and "reserved" in bad.output
+
+
+def test_the_cli_reads_and_writes_with_its_token(live: Live) -> None:
+    from backend.cli.jobs import app as jobs_cli
+    from backend.cli.session import app as session_cli
+
+    runner = CliRunner()
+    api = ["--api", live.url]
+    for cli_app, args in ((jobs_cli, ["list"]), (session_cli, ["list"]), (jobs_cli, ["kinds"])):
+        assert runner.invoke(cli_app, [*args, *api]).exit_code == 2
+        ok = runner.invoke(cli_app, [*args, *api, "--token", REVIEWER])
+        assert ok.exit_code == 0, ok.output
+    denied = runner.invoke(
+        jobs_cli, ["submit", "selftest.sleep", "--params", "{}", *api, "--token", REVIEWER]
+    )
+    assert denied.exit_code == 2 and "403" in denied.output
