@@ -74,7 +74,12 @@ def hull_section(trials: int, seed: int) -> dict[str, Any]:
             caps.append(StationCapture(f"{k}/work", str(k), c.rgb, c.depth_m, c.K, c.T_base_camera))
             for j, code in enumerate(codes):
                 c = capture_marker(
-                    world, k, CODE.format(code), seed=s * 100 + 10 * k + j, errors=REALISTIC
+                    world,
+                    k,
+                    CODE.format(code),
+                    seed=s * 100 + 10 * k + j,
+                    errors=REALISTIC,
+                    match_stations=[st for st, cs in CODE_SHOTS.items() if code in cs],
                 )
                 caps.append(
                     StationCapture(f"{k}/{code}", str(k), c.rgb, c.depth_m, c.K, c.T_base_camera)

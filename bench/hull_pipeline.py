@@ -83,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
                     *common,
                     "--marker",
                     CODE.format(code),
+                    "--match-stations",
+                    ",".join(str(st) for st, cs in CODE_SHOTS.items() if code in cs),
                     "--seed",
                     seed,
                     "--out",

@@ -11,6 +11,7 @@ the format of ``docs/capture-format.md`` (the format real-camera uploads use too
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from backend.formats import CameraDocument, first_error
 from .camera import capture_frame, spec_from_scene
 from .errors import SimError
 from .scene import Scene, load_scene
-from .station_pose import capture_motion
+from .station_pose import capture_motion, marker_center, nearest_rolls, shared_view
 from .world import MarkerTruth, World, build_world
 
 DEPTH_SCALE = 0.0001
@@ -143,6 +144,7 @@ def capture_station(
     tool: str = "cw_probe",
     errors: CaptureErrors = EXACT,
     view_first: bool = False,
+    views: Sequence[int] | None = None,
 ) -> Capture:
     """Take a simulated capture at a station.
 
@@ -163,11 +165,12 @@ def capture_station(
             camera pose; the true one and the depth factor are its ground truth).
         view_first: Prefer the face-on, upright view of the target over a configuration
             nearer the home (:func:`sim.station_pose.reachable_camera_pose`).
+        views: Only these views of the target (:func:`sim.station_pose.reachable_camera_pose`).
     """
     world = _as_world(scene)
     k = world.scene.station_index(station)
     T_base_camera, T_base_flange, q, path = capture_motion(
-        world, k, look_at=look_at, distance=distance, tool=tool, view_first=view_first
+        world, k, look_at=look_at, distance=distance, tool=tool, view_first=view_first, views=views
     )
     rng = np.random.default_rng([world.scene.camera.seed, seed])
     spec = spec_from_scene(world)
@@ -193,19 +196,6 @@ def capture_station(
     )
 
 
-def marker_center(world: World, station: int | str, payload: str) -> F64:
-    """Centre (3,) of the code with ``payload`` in the station's base frame [m]."""
-    k = world.scene.station_index(station)
-    for m in world.markers_in_base(k):
-        if m.payload == payload:
-            return np.asarray(m.corners_cell.mean(axis=0))
-    known = ", ".join(repr(m.payload) for m in world.markers) or "none"
-    raise SimError(
-        f"scene {world.scene.name!r} has no code {payload!r} (its codes: {known})",
-        field="marker",
-    )
-
-
 def capture_marker(
     scene: Scene | World | str | Path,
     station: int | str,
@@ -216,14 +206,20 @@ def capture_marker(
     tool: str = "cw_probe",
     errors: CaptureErrors = EXACT,
     aim_sigma_m: float = 0.01,
+    match_stations: Sequence[int | str] = (),
 ) -> Capture:
     """A capture that images one code face-on from ``distance`` (the thesis's linking shot).
 
     The view runs along the surface normal at the code's centre, upright, tilted or
     rolled only where that view is not reachable or not free (see
-    :func:`sim.station_pose.reachable_camera_pose`). A cell aims at the code from where
-    its work-area capture showed it, not from the truth: the aim point and the stand-off
-    are off by a seeded ``aim_sigma_m`` (σ per axis [m]).
+    :func:`sim.station_pose.reachable_camera_pose`). With ``match_stations`` (the other
+    stations that image this code) the shot takes the first view that every one of those
+    stations and this one reach (:func:`sim.station_pose.shared_view`): the camera then
+    has the same orientation to the code from each, so the rotation error of the
+    camera's mount calibration is the same in every shot and cancels from their links
+    (a roll of 30° between two shots leaves about half of it). A cell aims at the code
+    from where its work-area capture showed it, not from the truth: the aim point and
+    the stand-off are off by a seeded ``aim_sigma_m`` (σ per axis [m]).
 
     Raises:
         SimError: If the scene has no such code, or no free view of it is reachable.
@@ -232,16 +228,35 @@ def capture_marker(
     k = world.scene.station_index(station)
     aim = np.random.default_rng([world.scene.camera.seed, seed, k, 0xA1])
     centre = marker_center(world, k, payload) + aim.normal(scale=aim_sigma_m, size=3)
-    return capture_station(
-        world,
-        k,
-        look_at=centre,
-        distance=distance + float(aim.normal(scale=aim_sigma_m)),
-        seed=seed,
-        tool=tool,
-        errors=errors,
-        view_first=True,
-    )
+    stand_off = distance + float(aim.normal(scale=aim_sigma_m))
+    others = {world.scene.station_index(s) for s in match_stations} - {k}
+    view = None
+    if others:
+        stations = [k, *sorted(others)]
+        view = shared_view(world, stations, payload, distance, tool, aim_sigma_m=aim_sigma_m)
+
+    def shot(views: Sequence[int] | None) -> Capture:
+        return capture_station(
+            world,
+            k,
+            look_at=centre,
+            distance=stand_off,
+            seed=seed,
+            tool=tool,
+            errors=errors,
+            view_first=True,
+            views=views,
+        )
+
+    if view is not None:
+        # the aim's offset can put the shared view out of reach here: then the face-on view
+        # of the nearest roll, then the usual order
+        for v in nearest_rolls(view):
+            try:
+                return shot([v])
+            except SimError:
+                continue
+    return shot(None)
 
 
 def collision_environment(world: World, station: int) -> list[Any]:

@@ -40,6 +40,15 @@ def capture(
             "defaults to 0.5 m, --look-at is not allowed).",
         ),
     ] = None,
+    match_stations: Annotated[
+        str,
+        typer.Option(
+            "--match-stations",
+            help="With --marker: the other stations that image this code, comma-separated; "
+            "the shot takes a view all of them reach, so the camera faces the code the same "
+            "way from each (a mount calibration error then cancels from their links).",
+        ),
+    ] = "",
     errors: Annotated[
         str,
         typer.Option(
@@ -63,6 +72,10 @@ def capture(
     if marker is not None and look_at is not None:
         typer.echo("error: --marker and --look-at exclude each other", err=True)
         raise typer.Exit(2)
+    matched = [s.strip() for s in match_stations.split(",") if s.strip()]
+    if matched and marker is None:
+        typer.echo("error: --match-stations needs --marker", err=True)
+        raise typer.Exit(2)
     try:
         if marker is not None:
             cap = capture_marker(
@@ -72,6 +85,7 @@ def capture(
                 distance=0.5 if distance is None else distance,
                 seed=seed,
                 errors=CAPTURE_ERRORS[errors],
+                match_stations=matched,
             )
         else:
             cap = capture_station(

@@ -11,6 +11,8 @@ the station's home, and adds the joint path from home (:mod:`sim.capture_path`).
 
 from __future__ import annotations
 
+import weakref
+from collections.abc import Sequence
 from typing import Any, cast
 
 import numpy as np
@@ -65,6 +67,14 @@ def elbow_up(q: F64) -> NDArray[np.bool_]:
     return np.asarray(el[:, 2] > sh[:, 2] + t * d[:, 2])
 
 
+TILTS_DEG = (0.0, 10.0, 20.0, 30.0, 40.0, -10.0, -20.0)
+"""View tilts toward the base tried, in order [deg] (0: along the surface normal)."""
+ROLLS_DEG = (0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 180.0)
+"""Camera rolls about the optical axis tried for each tilt, in order [deg] (0: upright)."""
+VIEWS = len(TILTS_DEG) * len(ROLLS_DEG)
+"""Views :func:`reachable_camera_pose` tries; view ``i`` has tilt ``i // len(ROLLS_DEG)``."""
+
+
 def reachable_camera_pose(
     target_base: F64,
     normal_base: F64,
@@ -74,6 +84,7 @@ def reachable_camera_pose(
     q_ref: F64 = Q_REF,
     check: ConfigurationCheck | None = None,
     view_first: bool = False,
+    views: Sequence[int] | None = None,
 ) -> tuple[F64, F64, F64]:
     """A camera pose looking at a target that the UR10e reaches, with its configuration.
 
@@ -96,6 +107,8 @@ def reachable_camera_pose(
         q_ref: Reference configuration for the choice among IK branches and wraps.
         check: Exact collision test (self, part and obstacles); None skips it.
         view_first: Rank by the view before the configuration (see above).
+        views: Only these views (indices into the tilt × roll order, ``VIEWS`` of them);
+            None: all.
 
     Returns:
         ``(T_base_camera, T_base_flange, q)`` with ``fk(q) · T_flange_camera == T_base_camera``
@@ -113,8 +126,8 @@ def reachable_camera_pose(
     axis = np.cross(n, to_base)
     axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.array([0, 0, 1.0])
     candidates = []
-    rolls = np.radians([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 180.0])
-    for tilt in np.radians([0.0, 10.0, 20.0, 30.0, 40.0, -10.0, -20.0]):
+    rolls = np.radians(ROLLS_DEG)
+    for tilt in np.radians(TILTS_DEG):
         view = so3_exp(axis * tilt) @ n
         eye = target_base + distance_m * view
         for roll in rolls:
@@ -123,7 +136,12 @@ def reachable_camera_pose(
             candidates.append(T_cam)
     T_cams = np.stack(candidates)
     res = ik_flange(T_cams @ invert_T(T_flange_camera))
-    view_i, branch = np.nonzero(res.valid & ~res.singular)
+    usable = res.valid & ~res.singular
+    if views is not None:
+        allowed = np.zeros(len(T_cams), dtype=bool)
+        allowed[np.asarray(list(views), dtype=np.int64)] = True
+        usable &= allowed[:, None]
+    view_i, branch = np.nonzero(usable)
     ref = np.asarray(q_ref, dtype=np.float64)
     sols = nearest_solution(res.q[view_i, branch][:, None, :], ref)  # each branch on its own
     keep = np.all(np.isfinite(sols), axis=1)
@@ -191,6 +209,7 @@ def capture_motion(
     tool: str,
     with_path: bool = True,
     view_first: bool = False,
+    views: Sequence[int] | None = None,
 ) -> tuple[F64, F64, F64, F64 | None]:
     """A station capture's poses, configuration and the joint path from the home to it.
 
@@ -208,6 +227,7 @@ def capture_motion(
         with_path: Also plan the joint path from the home (else the path is None).
         view_first: Prefer the face-on, upright view over a nearer configuration
             (:func:`reachable_camera_pose`).
+        views: Only these views (:func:`reachable_camera_pose`).
 
     Returns:
         ``(T_base_camera (4, 4), T_base_flange (4, 4), q (6,) [rad], path)``: path is the
@@ -230,7 +250,14 @@ def capture_motion(
     home = free_home(check, target)
     ref = home_configuration(target) if home is None else home
     T_cam, T_flange, q = reachable_camera_pose(
-        target, normal, dist, cal.T_flange_camera, q_ref=ref, check=check, view_first=view_first
+        target,
+        normal,
+        dist,
+        cal.T_flange_camera,
+        q_ref=ref,
+        check=check,
+        view_first=view_first,
+        views=views,
     )
     if not with_path:
         return T_cam, T_flange, q, None
@@ -238,12 +265,104 @@ def capture_motion(
     return T_cam, T_flange, q, (q[None].copy() if path is None else path)
 
 
+def marker_center(world: World, station: int | str, payload: str) -> F64:
+    """Centre (3,) of the code with ``payload`` in the station's base frame [m]."""
+    k = world.scene.station_index(station)
+    for m in world.markers_in_base(k):
+        if m.payload == payload:
+            return np.asarray(m.corners_cell.mean(axis=0))
+    known = ", ".join(repr(m.payload) for m in world.markers) or "none"
+    raise SimError(
+        f"scene {world.scene.name!r} has no code {payload!r} (its codes: {known})",
+        field="marker",
+    )
+
+
+def shared_view(
+    world: World,
+    stations: Sequence[int],
+    payload: str,
+    distance: float,
+    tool: str = "cw_probe",
+    *,
+    aim_sigma_m: float = 0.0,
+    samples: int = 6,
+) -> int | None:
+    """The face-on view (:func:`reachable_camera_pose` order) of the code ``payload`` that all
+    of ``stations`` reach free of collision most surely, or None. Cached per world.
+
+    A view is a tilt toward the base and a roll about the optical axis; only the face-on
+    views (tilt 0) have the same orientation to the code from stations in different places.
+    A shot aims where the work-area capture put the code, ``aim_sigma_m`` off: each view is
+    tried at the code's centre and at ``samples - 1`` seeded aim points around it, and the
+    one that the worst station reaches at the most of them wins (the earlier view on a tie).
+    """
+    from backend.robot import load_tool_calibration
+
+    key = (tuple(stations), payload, float(distance), tool, float(aim_sigma_m), int(samples))
+    cache = _SHARED_VIEWS.setdefault(world, {})
+    if key in cache:
+        return cache[key]
+    cal = load_tool_calibration(tool)
+    offsets = np.vstack(
+        [np.zeros(3), np.random.default_rng(0x5A7E).normal(size=(samples - 1, 3)) * aim_sigma_m]
+    )
+    aims = []
+    for k in stations:
+        centre = marker_center(world, k, payload)
+        check = station_check(world, k, tool=tool)
+        for off in offsets if aim_sigma_m > 0 else offsets[:1]:
+            target = centre + off
+            aims.append((k, target, surface_near(world, k, target)[1], check))
+    score = np.zeros(len(ROLLS_DEG))
+    for view in range(len(ROLLS_DEG)):  # tilt 0 only
+        hits: dict[int, list[bool]] = {k: [] for k in stations}
+        for k, target, normal, check in aims:
+            try:
+                reachable_camera_pose(
+                    target,
+                    normal,
+                    distance,
+                    cal.T_flange_camera,
+                    q_ref=home_configuration(target),
+                    check=check,
+                    view_first=True,
+                    views=[view],
+                )
+                hits[k].append(True)
+            except SimError:
+                hits[k].append(False)
+                if not any(hits[k]) and len(hits[k]) > len(offsets) // 2:
+                    break  # this station misses this view at most aims: no better
+        score[view] = min(float(np.mean(h)) if h else 0.0 for h in hits.values())
+    found = int(np.argmax(score)) if score.max() > 0 else None
+    cache[key] = found
+    return found
+
+
+def nearest_rolls(view: int) -> list[int]:
+    """The face-on views, ``view`` first, then by how far their roll is from its roll."""
+    rolls = np.radians(ROLLS_DEG)
+    diff = np.abs(np.angle(np.exp(1j * (rolls - rolls[view]))))
+    return [int(v) for v in np.argsort(diff, kind="stable")]
+
+
+_SHARED_VIEWS: weakref.WeakKeyDictionary[
+    World, dict[tuple[tuple[int, ...], str, float, str, float, int], int | None]
+] = weakref.WeakKeyDictionary()
+"""Shared views found per world (a plain class: hashed by identity, weakly held)."""
+
+
 __all__ = [
     "Q_REF",
+    "VIEWS",
     "capture_motion",
     "default_target",
     "elbow_up",
+    "marker_center",
+    "nearest_rolls",
     "reachable_camera_pose",
+    "shared_view",
     "station_configuration",
     "surface_near",
 ]

@@ -79,6 +79,12 @@ class SimCaptureParams(BaseModel):
         max_length=512,
         description="Image this code (payload) face-on for stitching (distance default 0.5 m).",
     )
+    match_stations: list[int] = Field(
+        default_factory=list,
+        max_length=64,
+        description="With marker: the other stations that image this code; the shot takes a "
+        "view every one of them reaches, so a mount calibration error cancels from the links.",
+    )
     errors: Literal["exact", "realistic"] = Field(
         "exact",
         description="Calibration errors of the simulated camera (docs/capture-format.md).",
@@ -88,6 +94,10 @@ class SimCaptureParams(BaseModel):
     def _marker_or_look_at(self) -> SimCaptureParams:
         if self.marker is not None and self.look_at is not None:
             raise ValueError("give marker or look_at, not both")
+        if self.match_stations and self.marker is None:
+            raise ValueError("match_stations needs marker")
+        if any(s < 0 for s in self.match_stations):
+            raise ValueError("match_stations are station indices (>= 0)")
         return self
 
 
@@ -108,6 +118,7 @@ def sim_capture(ctx: JobContext, params: SimCaptureParams) -> dict[str, Any]:
             distance=0.5 if params.distance is None else params.distance,
             seed=params.seed,
             errors=errors,
+            match_stations=params.match_stations,
         )
     else:
         capture = capture_station(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -74,6 +75,39 @@ def test_a_code_shot_looks_at_the_code_face_on_from_half_a_metre(world: World) -
     m = next(m for m in cap.markers_base if m.payload == CODE)
     n = np.cross(m.corners_cell[1] - m.corners_cell[0], m.corners_cell[3] - m.corners_cell[0])
     assert abs(float(axis @ n / np.linalg.norm(n))) > np.cos(np.radians(12.0))  # face-on
+
+
+def _camera_in_code(world: World, cap: Any, payload: str) -> np.ndarray:
+    """The camera's rotation (3, 3) in the code's frame (x along its top edge, z its normal)."""
+    m = next(m for m in cap.markers_base if m.payload == payload)
+    c = m.corners_cell  # in the station's base frame here
+    x = (c[1] - c[0]) / np.linalg.norm(c[1] - c[0])
+    y = c[3] - c[0] - (c[3] - c[0]) @ x * x
+    y /= np.linalg.norm(y)
+    R_base_code = np.column_stack([x, y, np.cross(x, y)])
+    return np.asarray(R_base_code.T @ cap.T_base_camera[:3, :3])
+
+
+def test_code_shots_matched_across_stations_face_the_code_the_same_way(world: World) -> None:
+    from backend.core.transforms import so3_log
+
+    code = "hullscan:hull_section:M3"  # seen from stations 0, 1 and 2
+
+    def mismatch(match: list[int]) -> list[float]:
+        R = [
+            _camera_in_code(
+                world, capture_marker(world, k, code, seed=k, match_stations=match), code
+            )
+            for k in range(3)
+        ]
+        return [float(np.linalg.norm(so3_log(R[a].T @ R[b]))) for a, b in ((0, 1), (0, 2), (1, 2))]
+
+    matched, alone = mismatch([0, 1, 2]), mismatch([])
+    # measured: matched 0.523 / 0.005 / 0.524 rad (station 1's aim puts the shared 60° roll
+    # out of its reach: it takes the nearest roll, one 30° step off), unmatched 1.047 /
+    # 1.047 / 0.017 (station 0 rolls by 60°); the rest is the aim's ~1 cm on a curved hull
+    assert max(matched) < 0.53, matched
+    assert sum(matched) < 0.6 * sum(alone), (matched, alone)
 
 
 def test_an_unknown_code_is_named(world: World) -> None:

@@ -40,7 +40,14 @@ def hull(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     for k, codes in CODE_SHOTS.items():
         shots = [("work", capture_station(world, k, seed=k, errors=REALISTIC))]
         for j, code in enumerate(codes):
-            shot = capture_marker(world, k, CODE.format(code), seed=10 * k + j, errors=REALISTIC)
+            shot = capture_marker(
+                world,
+                k,
+                CODE.format(code),
+                seed=10 * k + j,
+                errors=REALISTIC,
+                match_stations=[st for st, cs in CODE_SHOTS.items() if code in cs],
+            )
             shots.append((code, shot))
         for name, c in shots:
             dirs.append(write_capture(c, root / f"s{k}_{name}"))
@@ -56,10 +63,11 @@ def _truth(world: Any, ref: str, station: str) -> np.ndarray:
 
 @pytest.mark.parametrize(
     ("method", "max_m", "max_rad"),
-    # measured (2026-12-22), worst station at the work point: plane 1.90 mm / 1.52 mrad,
-    # thesis 1.96 mm / 1.41 mrad, pnp 68 mm / 87 mrad (IPPE's two solutions of a face-on code
-    # are near each other in reprojection, and it picks the wrong one)
-    [("plane", 0.0021, 0.0017), ("thesis", 0.0022, 0.0016), ("pnp", 0.075, 0.095)],
+    # measured (2026-12-22, code shots in a view shared by the stations that see the code),
+    # worst station at the work point: plane 1.39 mm / 1.21 mrad, thesis 1.56 mm / 1.57 mrad,
+    # pnp 69 mm / 89 mrad (IPPE's two solutions of a face-on code are near each other in
+    # reprojection, and it picks the wrong one)
+    [("plane", 0.0015, 0.0013), ("thesis", 0.0017, 0.0017), ("pnp", 0.075, 0.095)],
 )
 def test_every_station_lands_near_its_true_pose(
     hull: dict[str, Any], method: str, max_m: float, max_rad: float
