@@ -69,10 +69,10 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
 
 def _include_resource_routers(app: FastAPI) -> None:
     from .deps import ReadAuth
-    from .routes import artifacts, auth, captures, jobs, parts, sessions, sim, viewer
+    from .routes import artifacts, auth, captures, exports, jobs, parts, sessions, sim, viewer
 
     app.include_router(auth.router, prefix="/api/v1")
-    for module in (parts, sessions, captures, jobs, artifacts, sim):
+    for module in (parts, sessions, captures, jobs, artifacts, sim, exports):
         app.include_router(module.router, prefix="/api/v1", dependencies=[ReadAuth])
     app.include_router(viewer.router)
 

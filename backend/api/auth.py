@@ -99,6 +99,11 @@ def issue_session(settings: Settings, principal: Principal) -> str:
     return str(_signer(settings).dumps({"u": principal.name, "r": principal.role}))
 
 
+def viewer_token(settings: Settings) -> str:
+    """A fresh session token of the 3D page's own read-only identity (:data:`VIEWER_PRINCIPAL`)."""
+    return issue_session(settings, VIEWER_PRINCIPAL)
+
+
 def principal_for_session(settings: Settings, session: str) -> Principal | None:
     """The user of a valid, unexpired session whose user is still configured with that role."""
     try:

@@ -49,16 +49,12 @@ def run(
     upgrade(settings.resolved_database_url)
     viewer_handle = None
     if viewer:
+        from backend.api import viewer_token
         from frontend.viewer import start_viewer
 
-        token = None
-        if settings.auth_enabled:
-            from backend.api.auth import VIEWER_PRINCIPAL, issue_session
-
-            def token() -> str:
-                return issue_session(settings, VIEWER_PRINCIPAL)
-
-        viewer_handle = start_viewer(settings, token=token)
+        viewer_handle = start_viewer(
+            settings, token=(lambda: viewer_token(settings)) if settings.auth_enabled else None
+        )
     api = f"http://{settings.api_host}:{settings.api_port}"
     typer.echo(f"hullscan API     {api}  (OpenAPI at {api}/docs)")
     if viewer_handle is not None:

@@ -1,6 +1,7 @@
 """NDT data stage: UT gates and C-scans, tap-test force/sound fusion (pure numpy).
 
-Also the one colour map every view of an NDT layer uses (:func:`colormap`).
+Also the one colour map every view of an NDT layer uses (:func:`colormap`), and the Open NDE
+4.3.0 export of a scan directory (:func:`export_nde`, docs/nde-export.md).
 """
 
 from .colormap import NAN_RGB as NAN_RGB
@@ -8,6 +9,7 @@ from .colormap import colormap as colormap
 from .colormap import viridis_table as viridis_table
 from .cscan import CScanGrid as CScanGrid
 from .cscan import cscan_grid as cscan_grid
+from .errors import NdeExportError as NdeExportError
 from .errors import NdtError as NdtError
 from .friction import friction_coefficient as friction_coefficient
 from .friction import line_statistics as line_statistics
@@ -18,6 +20,11 @@ from .gates import envelope as envelope
 from .gates import front_wall as front_wall
 from .gates import gate as gate
 from .gates import probe_offset_m as probe_offset_m
+from .nde_export import NdeExport as NdeExport
+from .nde_export import export_nde as export_nde
+from .nde_gates import GateSettings as GateSettings
+from .nde_setup import NdeProbe as NdeProbe
+from .nde_setup import NdeSpecimen as NdeSpecimen
 from .tapfusion import TapMetrics as TapMetrics
 from .tapfusion import contact_time as contact_time
 from .tapfusion import frequency_kernel as frequency_kernel

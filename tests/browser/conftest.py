@@ -50,8 +50,7 @@ def running_service(settings: Any) -> Iterator[tuple[str, Any]]:
     """
     import uvicorn
 
-    from backend.api import create_app
-    from backend.api.auth import VIEWER_PRINCIPAL, issue_session
+    from backend.api import create_app, viewer_token
     from backend.db.migrate import upgrade
     from frontend.viewer import start_viewer
 
@@ -63,7 +62,7 @@ def running_service(settings: Any) -> Iterator[tuple[str, Any]]:
     )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
-    token = (lambda: issue_session(settings, VIEWER_PRINCIPAL)) if settings.auth_enabled else None
+    token = (lambda: viewer_token(settings)) if settings.auth_enabled else None
     viewer = start_viewer(settings, token=token)
     api_url = f"http://127.0.0.1:{settings.api_port}"
     deadline = time.monotonic() + 60
