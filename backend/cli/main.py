@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import typer
 
+from . import artifacts as artifacts_cli
 from . import db as db_cli
+from . import export as export_cli
 from . import jobs as jobs_cli
 from . import plan as plan_cli
 from . import robot as robot_cli
@@ -27,11 +29,13 @@ app = typer.Typer(
     # help texts carry units in brackets ("[m]"), which rich markup would swallow
     rich_markup_mode=None,
 )
+app.add_typer(artifacts_cli.app, name="artifacts", help="The artifact store: gc.")
 app.add_typer(db_cli.app, name="db", help="Database migrations.")
 app.add_typer(jobs_cli.app, name="jobs", help="Submit, list, show and cancel jobs.")
 app.add_typer(robot_cli.app, name="robot", help="Robot description and tool calibration.")
 app.add_typer(session_cli.app, name="session", help="Sessions: stations, captures, stitching.")
 app.add_typer(users_cli.app, name="users", help="Users: tokens and roles.")
+app.add_typer(export_cli.app, name="export", help="Export a scan: Open NDE (.nde).")
 serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)

@@ -2,11 +2,17 @@
 
 Used by the upload route and by jobs that create (``sim.capture``) or read
 (``plan``) captures, so both paths validate and persist exactly the same way.
+
+A capture's rows are written (and checked by the database) before its files are stored, so
+a capture refused for any reason leaves no file in the store without a row. QR payloads read
+from the image are made storable text first (no NUL, no unpaired surrogate).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 from collections.abc import Mapping
 from typing import Any
 
@@ -15,8 +21,10 @@ from sqlalchemy.orm import Session
 
 from backend.db import Capture as CaptureRow
 from backend.db import crud
-from backend.perception import Capture, decode_markers, parse_capture
-from backend.storage import ArtifactStore
+from backend.perception import Capture, CaptureError, decode_markers, parse_capture
+from backend.storage import ArtifactInfo, ArtifactStore
+
+log = logging.getLogger(__name__)
 
 CAPTURE_MEDIA_TYPES = {
     "rgb.png": "image/png",
@@ -24,6 +32,8 @@ CAPTURE_MEDIA_TYPES = {
     "camera.json": "application/json",
 }
 """The files of the capture format (docs/capture-format.md) and their media types."""
+SCENE_LENGTH = int(getattr(CaptureRow.__table__.c.scene.type, "length", None) or 128)
+"""Longest ``camera.json`` ``scene`` a capture row holds [characters]."""
 
 
 def parse_capture_files(files: Mapping[str, bytes]) -> Capture:
@@ -32,9 +42,60 @@ def parse_capture_files(files: Mapping[str, bytes]) -> Capture:
     Raises:
         CaptureError: A file is malformed (names the file or key).
     """
-    return parse_capture(
-        rgb_png=files["rgb.png"], depth_png=files["depth.png"], camera_json=files["camera.json"]
-    )
+    try:
+        capture = parse_capture(
+            rgb_png=files["rgb.png"],
+            depth_png=files["depth.png"],
+            camera_json=files["camera.json"],
+        )
+    except (UnicodeDecodeError, RecursionError) as exc:
+        # The JSON reader raises these for bytes that are not UTF-8 (or -16/-32) text and for
+        # nesting past its stack, where parse_camera_json only expects JSONDecodeError.
+        what = "nested too deeply" if isinstance(exc, RecursionError) else "not UTF-8 text"
+        raise CaptureError(f"camera.json is not valid JSON: {what}", field="camera.json") from exc
+    scene = capture.meta.get("scene")
+    if isinstance(scene, str) and (len(scene) > SCENE_LENGTH or storable_payload(scene) != scene):
+        raise CaptureError(
+            f"camera.json.scene must be at most {SCENE_LENGTH} characters of text without NUL",
+            field="camera.json.scene",
+        )
+    return capture
+
+
+def storable_payload(payload: str) -> str:
+    """``payload`` as text both databases store and compare: NUL and unpaired surrogates
+    (what a QR code's byte segment can decode to) become U+FFFD. Registered payloads hold
+    neither, so such a payload never matches a part."""
+    if payload.isascii() and "\x00" not in payload:
+        return payload
+    return "".join("\ufffd" if ch == "\x00" or "\ud800" <= ch <= "\udfff" else ch for ch in payload)
+
+
+def read_markers(capture: Capture) -> list[dict[str, Any]]:
+    """The QR codes in the capture's colour image, as stored with its row.
+
+    A code whose bytes a decoder cannot turn into text (OpenCV raises on invalid UTF-8)
+    must not fail the capture: the image is then stored without its codes, and a warning
+    logged.
+    """
+    try:
+        found = decode_markers(capture.rgb)
+    except UnicodeDecodeError as exc:
+        log.warning("a QR code in the image is not UTF-8 text; no codes kept (%s)", exc)
+        return []
+    markers: dict[str, dict[str, Any]] = {}
+    for m in found:
+        payload = storable_payload(m.payload)
+        markers.setdefault(
+            payload,
+            {
+                "payload": payload,
+                "corners_px": np.round(m.corners_px, 3).tolist(),
+                "decoder": m.decoder,
+                "refined": m.refined,
+            },
+        )
+    return list(markers.values())
 
 
 def save_capture_files(
@@ -59,7 +120,9 @@ def save_capture_files(
         station_id: The station it was taken from, if any.
 
     Everything is validated before anything is written; the row and its artifact rows are
-    flushed in the caller's transaction (so a later failure rolls them back together).
+    flushed in the caller's transaction (so a later failure rolls them back together), and
+    only then are the files stored: a capture the database refuses (an unknown part,
+    session or station, a station of another session) stores no file.
     The QR codes in the colour image are read and kept with the row; when no part,
     session or station is given and the codes belong to exactly one registered part, the
     capture is attached to that part (:func:`attach_by_markers`).
@@ -67,27 +130,22 @@ def save_capture_files(
     Raises:
         CaptureError: A file is malformed (names the file or key).
         RecordNotFoundError: ``part_id``/``session_id``/``station_id`` does not exist.
+        RecordConflictError: The ids contradict each other (a station of another session).
     """
     capture = parse_capture_files(files)
-    markers = [
-        {
-            "payload": m.payload,
-            "corners_px": np.round(m.corners_px, 3).tolist(),
-            "decoder": m.decoder,
-            "refined": m.refined,
-        }
-        for m in decode_markers(capture.rgb)
-    ]
+    markers = read_markers(capture)
     if part_id is None and session_id is None and station_id is None:
         part_id = attach_by_markers(session, [m["payload"] for m in markers])
-    digests = {}
+    infos = {
+        name: ArtifactInfo(hashlib.sha256(files[name]).hexdigest(), len(files[name]))
+        for name in CAPTURE_MEDIA_TYPES
+    }
     for name, media in CAPTURE_MEDIA_TYPES.items():
-        info = store.put_bytes(files[name])
-        crud.register_artifact(session, info=info, media_type=media, original_name=name)
-        digests[name] = info.digest
+        crud.register_artifact(session, info=infos[name], media_type=media, original_name=name)
+    digests = {name: info.digest for name, info in infos.items()}
     K = capture.intrinsics.K
     meta: dict[str, Any] = capture.meta
-    return crud.create_capture(
+    row = crud.create_capture(
         session,
         rgb_digest=digests["rgb.png"],
         depth_digest=digests["depth.png"],
@@ -111,6 +169,11 @@ def save_capture_files(
         scene=meta.get("scene") if isinstance(meta.get("scene"), str) else None,
         markers=markers,
     )
+    for name, info in infos.items():
+        stored = store.put_bytes(files[name])
+        if stored != info:  # the store names bytes by the same sha256
+            raise RuntimeError(f"{name}: the store returned {stored}, expected {info}")
+    return row
 
 
 def attach_by_markers(session: Session, payloads: list[str]) -> str | None:

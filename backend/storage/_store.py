@@ -8,7 +8,8 @@ Layout under ``root``::
 
 A write streams into ``.tmp`` (same file system as the final place), is fsync'd, then
 ``os.replace``d onto its digest path, so a reader or a crash never sees half an artifact
-under a digest name. Writing the same bytes twice stores them once.
+under a digest name. Writing the same bytes twice stores them once (and marks the file as
+written now, so :func:`backend.storage.remove_unreferenced` gives it the grace of a new one).
 """
 
 from __future__ import annotations
@@ -169,8 +170,16 @@ class ArtifactStore:
             digest = hasher.hexdigest()
             final = self.path(digest)
             if final.is_file():
-                tmp.unlink()
-                return ArtifactInfo(digest, size)
+                try:
+                    os.utime(final)  # written again now: not an old orphan (see discard)
+                except FileNotFoundError:
+                    pass  # discarded meanwhile: this copy takes its place
+                except OSError:
+                    tmp.unlink()  # another user's file: it is there all the same
+                    return ArtifactInfo(digest, size)
+                else:
+                    tmp.unlink()
+                    return ArtifactInfo(digest, size)
             final.parent.mkdir(parents=True, exist_ok=True)
             os.chmod(tmp, 0o444)
             os.replace(tmp, final)
@@ -234,6 +243,43 @@ class ArtifactStore:
         return hasher.hexdigest() == digest
 
     # -- housekeeping -------------------------------------------------------------------
+
+    def iter_stored(self) -> Iterator[tuple[str, float]]:
+        """``(digest, modification time [s since the epoch])`` of every stored artifact, in
+        no particular order (temp files and anything not named like an artifact are skipped)."""
+        for first in self.root.iterdir():
+            if len(first.name) != 2 or not first.is_dir():
+                continue
+            for second in first.iterdir():
+                if len(second.name) != 2 or not second.is_dir():
+                    continue
+                for entry in second.iterdir():
+                    name = entry.name
+                    if _DIGEST_RE.fullmatch(name) and name[:4] == first.name + second.name:
+                        with contextlib.suppress(FileNotFoundError):
+                            yield name, entry.stat().st_mtime
+
+    def discard(self, digest: str, *, written_before: float) -> bool:
+        """Delete the artifact ``digest``'s file unless it was written (or written again, see
+        :meth:`put_stream`) at or after ``written_before`` [s since the epoch]; whether it was
+        deleted.
+
+        The file is first moved aside, then its time is checked: a writer storing the same
+        bytes meanwhile either touched it before the move (so it is put back) or finds it
+        gone and stores its own copy. The caller makes sure no row references it
+        (:func:`backend.storage.remove_unreferenced`).
+        """
+        path = self.path(digest)
+        held = self._tmp / f"{_HOST}-{os.getpid()}-{secrets.token_hex(8)}.part"
+        try:
+            os.replace(path, held)
+        except FileNotFoundError:
+            return False
+        if held.stat().st_mtime >= written_before:
+            os.replace(held, path)  # the same bytes, whether or not a writer stored them anew
+            return False
+        held.unlink()
+        return True
 
     def clean_temp_files(self, *, stale_after_s: float = STALE_TEMP_AGE_S) -> int:
         """Remove temp files of crashed writers; return how many were removed.

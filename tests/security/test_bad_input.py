@@ -326,11 +326,15 @@ def test_job_params_are_bounded_in_size_and_depth(client: TestClient) -> None:
     assert ok.status_code == 201, ok.text
 
 
-def test_json_nested_past_the_parser_is_a_4xx(client: TestClient) -> None:
+def test_json_nested_past_the_parser_or_not_utf8_is_a_422_naming_the_body(
+    client: TestClient,
+) -> None:
     raw = '{"kind":"sim.capture","params":{"x":' + "[" * 100_000 + "]" * 100_000 + "}}"
-    r = client.post("/api/v1/jobs", content=raw, headers=JSON)
-    assert 400 <= r.status_code < 500 and r.headers["content-type"] == PROBLEM, r.text
-    assert counts(client)["jobs"] == 0
+    problem = assert_problem(client.post("/api/v1/jobs", content=raw, headers=JSON), 422, "body")
+    assert "nested too deeply" in problem["detail"]
+    r = client.post("/api/v1/parts", content=b'{"name": "\xff"}', headers=JSON)
+    assert "UTF-8" in assert_problem(r, 422, "body")["detail"]
+    assert counts(client)["jobs"] == 0 and counts(client)["parts"] == 0
 
 
 # -- unexpected errors --------------------------------------------------------------------------

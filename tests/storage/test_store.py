@@ -74,10 +74,12 @@ def test_put_stream_from_chunks_fileobj_and_file(store: ArtifactStore, tmp_path:
 
 def test_put_is_idempotent(store: ArtifactStore) -> None:
     first = store.put_bytes(b"hello artifact")
-    mtime = store.path(first.digest).stat().st_mtime_ns
+    before = store.path(first.digest).stat()
     second = store.put_bytes(b"hello artifact")
     assert first == second
-    assert store.path(first.digest).stat().st_mtime_ns == mtime  # not rewritten
+    after = store.path(first.digest).stat()
+    assert after.st_ino == before.st_ino  # not rewritten, only marked as written now (gc)
+    assert after.st_mtime_ns >= before.st_mtime_ns
     assert len(_files(store.root)) == 1
 
 

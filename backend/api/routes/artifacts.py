@@ -1,4 +1,10 @@
-"""Artifacts: download (streamed) and upload of content-addressed blobs."""
+"""Artifacts: download (streamed) and upload of content-addressed blobs.
+
+What a download may be served as is fixed here (:data:`SERVED_MEDIA_TYPES`): a stored media
+type outside the list (HTML, SVG, scripts, anything a client named) goes out as
+``application/octet-stream``, as an attachment, so nothing uploaded renders or runs on the
+service's origin.
+"""
 
 from __future__ import annotations
 
@@ -12,16 +18,18 @@ from fastapi.responses import StreamingResponse
 from backend.api.deps import ServicesDep, SessionDep, WriteAuth
 from backend.api.schemas.captures import ArtifactPublic
 from backend.api.schemas.constraints import column_length, text_problem
+from backend.api.schemas.problems import binary_response
 from backend.core.errors import InvalidInputError
 from backend.db import crud
 from backend.storage import validate_digest
 
 router = APIRouter(prefix="/artifacts", tags=["artifacts"])
 
-INLINE_MEDIA_TYPES = frozenset(
+DOWNLOAD_TYPE = "application/octet-stream"
+SERVED_MEDIA_TYPES = frozenset(
     {
         "application/json",
-        "application/octet-stream",
+        DOWNLOAD_TYPE,
         "application/x-npz",
         "application/x-ply",
         "application/zip",
@@ -32,17 +40,25 @@ INLINE_MEDIA_TYPES = frozenset(
         "text/plain",
     }
 )
-"""Media types shown in the browser; any other (HTML, SVG, scripts) is a download, so an
-uploaded page never runs from the service's origin."""
+"""The only Content-Types an artifact is served with; any other stored media type is served
+as :data:`DOWNLOAD_TYPE`."""
+INLINE_MEDIA_TYPES = SERVED_MEDIA_TYPES - {DOWNLOAD_TYPE}
+"""Served types a browser may show in place; the rest (and every unlisted one) is an
+``attachment``."""
+
+
+def served_media_type(media_type: str) -> str:
+    """The Content-Type an artifact stored as ``media_type`` is served with: its type (without
+    parameters, lower case) if :data:`SERVED_MEDIA_TYPES` holds it, else :data:`DOWNLOAD_TYPE`."""
+    base = media_type.split(";")[0].strip().lower()
+    return base if base in SERVED_MEDIA_TYPES else DOWNLOAD_TYPE
 
 
 def content_disposition(media_type: str, name: str | None) -> str:
     """``Content-Disposition`` for an artifact (RFC 6266): ``inline`` for the media types of
     :data:`INLINE_MEDIA_TYPES`, else ``attachment``; the name as an ASCII ``filename`` and,
     when it is not plain ASCII, as UTF-8 ``filename*`` (RFC 5987)."""
-    kind = (
-        "inline" if media_type.split(";")[0].strip().lower() in INLINE_MEDIA_TYPES else "attachment"
-    )
+    kind = "inline" if served_media_type(media_type) in INLINE_MEDIA_TYPES else "attachment"
     if not name:
         return kind
     ascii_name = re.sub(r'[^\x20-\x7e]|["\\]', "_", name)
@@ -96,13 +112,18 @@ def artifact_meta(digest: str, session: SessionDep) -> ArtifactPublic:
     return ArtifactPublic.model_validate(crud.get_artifact(session, digest=validate_digest(digest)))
 
 
-@router.get("/{digest}", response_class=StreamingResponse)
+@router.get(
+    "/{digest}",
+    response_class=StreamingResponse,
+    responses={200: binary_response(*sorted(SERVED_MEDIA_TYPES))},
+)
 def download_artifact(digest: str, services: ServicesDep, session: SessionDep) -> StreamingResponse:
-    """The blob's bytes, streamed, with its media type.
+    """The blob's bytes, streamed, with its media type if that is a served one.
 
     The name must be a sha256 digest (64 lowercase hex); anything else, such as a path, is a
     422 and never reaches the file system. Only the media types of
-    :data:`INLINE_MEDIA_TYPES` are served inline, and never sniffed or run as a page.
+    :data:`SERVED_MEDIA_TYPES` are sent as such (any other as ``application/octet-stream``),
+    only :data:`INLINE_MEDIA_TYPES` inline, and nothing is sniffed or run as a page.
     """
     row = crud.get_artifact(session, digest=validate_digest(digest))
     headers = {
@@ -113,5 +134,7 @@ def download_artifact(digest: str, services: ServicesDep, session: SessionDep) -
         "Content-Security-Policy": "sandbox",
     }
     return StreamingResponse(
-        services.store.iter_chunks(row.digest), media_type=row.media_type, headers=headers
+        services.store.iter_chunks(row.digest),
+        media_type=served_media_type(row.media_type),
+        headers=headers,
     )

@@ -13,6 +13,7 @@ from backend.api.auth import OperatorDep, recorded_name
 from backend.api.deps import IdPath, IdQuery, OffsetQuery, ServicesDep, SessionDep
 from backend.api.schemas import IdStr
 from backend.api.schemas.captures import CapturePublic, CapturesPublic, SimulatedCaptureCreate
+from backend.api.schemas.problems import binary_response, problem_responses
 from backend.db import crud
 from backend.jobs import capture_files, save_capture_files
 from backend.jobs import service as job_service
@@ -35,7 +36,7 @@ def _read_limited(upload: UploadFile, limit: int, field: str) -> bytes:
     return bytes(buf)
 
 
-@router.post("", status_code=201)
+@router.post("", status_code=201, responses=problem_responses(409))
 def upload_capture(
     services: ServicesDep,
     session: SessionDep,
@@ -50,7 +51,9 @@ def upload_capture(
     """Upload a capture in the format of docs/capture-format.md (multipart).
 
     Every file is validated before anything is stored: a truncated PNG, a depth image of
-    the wrong dtype or size, bad intrinsics or a non-rigid pose give a 422 naming the field.
+    the wrong dtype or size, bad intrinsics or a non-rigid pose give a 422 naming the field;
+    an unknown part, session or station is a 404, a station of another session a 409, and
+    none of them leaves a file in the store.
     """
     limit = services.settings.max_upload_bytes
     files = {
@@ -109,7 +112,11 @@ def get_capture(capture_id: IdPath, session: SessionDep) -> CapturePublic:
     return CapturePublic.model_validate(crud.get_capture(session, capture_id=capture_id))
 
 
-@router.get("/{capture_id}/files.zip", response_class=Response)
+@router.get(
+    "/{capture_id}/files.zip",
+    response_class=Response,
+    responses={200: binary_response("application/zip", description="The capture, zipped.")},
+)
 def download_capture(capture_id: IdPath, services: ServicesDep, session: SessionDep) -> Response:
     """The capture in the capture format, zipped (rgb.png, depth.png, camera.json)."""
     buf = io.BytesIO()

@@ -19,6 +19,7 @@ from backend.api.schemas.parts import (
     PartPublic,
     PartsPublic,
 )
+from backend.api.schemas.problems import problem_responses
 from backend.db import Part, crud
 
 router = APIRouter(prefix="/parts", tags=["parts"])
@@ -35,9 +36,9 @@ def _history(session: SessionDep, part: Part) -> PartHistoryPublic:
     )
 
 
-@router.post("", status_code=201)
+@router.post("", status_code=201, responses=problem_responses(409))
 def create_part(body: PartCreate, session: SessionDep, who: OperatorDep) -> PartPublic:
-    """Register a part with the QR markers stuck on it."""
+    """Register a part with the QR markers stuck on it; a payload already taken is a 409."""
     part = crud.create_part(session, name=body.name, description=body.description)
     part.created_by = recorded_name(who)
     for m in body.markers:
@@ -62,13 +63,13 @@ def list_parts(
     return PartsPublic(data=[PartPublic.model_validate(p) for p in parts], count=count)
 
 
-@router.get("/by-qr")
+@router.get("/by-qr", responses=problem_responses(404))
 def get_part_by_qr(session: SessionDep, payload: PayloadQuery) -> PartPublic:
     """The part carrying the QR code ``payload`` (exact match)."""
     return PartPublic.model_validate(crud.get_part_by_payload(session, payload=payload))
 
 
-@router.get("/by-qr/history")
+@router.get("/by-qr/history", responses=problem_responses(404))
 def get_history_by_qr(session: SessionDep, payload: PayloadQuery) -> PartHistoryPublic:
     """A part's history (sessions, captures, plans, scans, C-scans, twins) by a QR payload."""
     return _history(session, crud.get_part_by_payload(session, payload=payload))

@@ -59,7 +59,8 @@ class SimulatedCaptureCreate(BaseModel):
     scene: SafeStr = Field(
         min_length=1,
         max_length=column_length("captures", "scene"),
-        description="Built-in scene name or a scene file path.",
+        description="A built-in scene's name (GET /api/v1/sim/scenes lists them); never a "
+        "file path.",
     )
     station: int = Field(0, ge=0, le=2**31 - 1)
     look_at: list[FiniteFloat] | None = Field(
