@@ -304,14 +304,15 @@ def shared_view(
     if key in cache:
         return cache[key]
     cal = load_tool_calibration(tool)
-    offsets = np.vstack(
-        [np.zeros(3), np.random.default_rng(0x5A7E).normal(size=(samples - 1, 3)) * aim_sigma_m]
-    )
+    offsets = np.zeros((1, 3))
+    if aim_sigma_m > 0:
+        spread = np.random.default_rng(0x5A7E).normal(size=(samples - 1, 3)) * aim_sigma_m
+        offsets = np.vstack([offsets, spread])
     aims = []
     for k in stations:
         centre = marker_center(world, k, payload)
         check = station_check(world, k, tool=tool)
-        for off in offsets if aim_sigma_m > 0 else offsets[:1]:
+        for off in offsets:
             target = centre + off
             aims.append((k, target, surface_near(world, k, target)[1], check))
     score = np.zeros(len(ROLLS_DEG))
@@ -332,9 +333,7 @@ def shared_view(
                 hits[k].append(True)
             except SimError:
                 hits[k].append(False)
-                if not any(hits[k]) and len(hits[k]) > len(offsets) // 2:
-                    break  # this station misses this view at most aims: no better
-        score[view] = min(float(np.mean(h)) if h else 0.0 for h in hits.values())
+        score[view] = min(float(np.mean(h)) for h in hits.values())
     found = int(np.argmax(score)) if score.max() > 0 else None
     cache[key] = found
     return found

@@ -112,10 +112,11 @@ def principal_for_session(settings: Settings, session: str) -> Principal | None:
         return None
     if not isinstance(data, dict):
         return None
-    name, role = data.get("u"), data.get("r")
-    if not isinstance(name, str) or configured_principals(settings).get(name) != role:
+    name = data.get("u")
+    role = configured_principals(settings).get(name) if isinstance(name, str) else None
+    if role is None or role != data.get("r"):
         return None
-    return Principal(name, configured_principals(settings)[name])
+    return Principal(str(name), role)
 
 
 def authenticate(settings: Settings, conn: HTTPConnection) -> Principal | None:

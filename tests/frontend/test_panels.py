@@ -169,7 +169,7 @@ def test_session_panel_draws_stations_in_the_frame_on_screen_and_opens_the_hull_
         "2 of 3 stations placed, drawn in the frame of hull_section station 1. "
         "Not placed yet (stitch the session): station 2 (hull_section #2)."
     )
-    frames = [h for h in panel._drawn if hasattr(h, "axes_length")]
+    frames = frames_of(panel)
     # station 1 is on screen: it is the origin; station 0 sits at inv(T1)
     T1 = np.asarray(api.T1)
     np.testing.assert_allclose(frames[1].position, [0, 0, 0], atol=1e-12)
