@@ -10,8 +10,10 @@ the plane of the last seen strip or at the border's depth, whichever is nearer t
 camera: inverse depth ``w = 1/D`` is affine in the pixel coordinates on a plane, so the
 continuation at Δ pixels past a border pixel b is ``w_b + max(g_b, 0)·Δ`` with ``g_b``
 the outward gradient of w between the border strip and the strip ``strip_px`` pixels
-inside it (both averaged over ``ALONG_PX`` pixels along the edge, so that the camera's
-noise, multiplied by the band's length, does not bend it). A
+inside it (averaged over ``ALONG_PX`` pixels along the edge, so that the camera's
+noise, multiplied by the band's length, does not bend it; a line across the edge whose
+inverse depth steps by more than ``JUMP_REL`` between neighbours is an occluding edge
+and adds no gradient). The border's value is never behind the line's own border strip. A
 surface receding past the edge (``g_b < 0``) is continued at the border's depth; one
 approaching the camera (the hull's near side) is continued along its plane, which for a
 convex or flat surface lies in front of the true one. Beyond the band, and behind the
@@ -43,6 +45,9 @@ EDGE_PX = 4
 """Width of the strips whose mean inverse depth sets the continuation [px]."""
 ALONG_PX = 31
 """Pixels along the edge averaged into each border pixel's continuation."""
+JUMP_REL = 0.05
+"""A relative step of inverse depth between neighbouring pixels across the edge strip
+above this is an occluding edge, not a slope (a plane at 85° incidence steps ≈ 1 %)."""
 
 
 def block_minima(D: F32, levels: int) -> F32:
@@ -187,22 +192,29 @@ class FreeSpace:
         sides = []
         k = strip_px
         Kf = np.asarray(K, dtype=np.float64)
-        for edge, inner, f in (
-            (w[:, :EDGE_PX], w[:, k - EDGE_PX : k + EDGE_PX], Kf[0, 0]),  # left (each row)
-            (w[:, -EDGE_PX:], w[:, -k - EDGE_PX : -k + EDGE_PX], Kf[0, 0]),  # right
-            (w[:EDGE_PX].T, w[k - EDGE_PX : k + EDGE_PX].T, Kf[1, 1]),  # top (each column)
-            (w[-EDGE_PX:].T, w[-k - EDGE_PX : -k + EDGE_PX].T, Kf[1, 1]),  # bottom
+        for edge, inner, profile, f in (
+            # border strip, inner strip, the lines from the border to the inner strip
+            (w[:, :EDGE_PX], w[:, k - EDGE_PX : k + EDGE_PX], w[:, : k + 1], Kf[0, 0]),  # left
+            (w[:, -EDGE_PX:], w[:, -k - EDGE_PX : -k + EDGE_PX], w[:, -k - 1 :], Kf[0, 0]),
+            (w[:EDGE_PX].T, w[k - EDGE_PX : k + EDGE_PX].T, w[: k + 1].T, Kf[1, 1]),  # top
+            (w[-EDGE_PX:].T, w[-k - EDGE_PX : -k + EDGE_PX].T, w[-k - 1 :].T, Kf[1, 1]),
         ):
-            # means across the strip and along the edge: the camera's noise, amplified by
-            # the length of the band, would otherwise bend the continuation at random
-            e = uniform_filter1d(edge.mean(axis=1), ALONG_PX, mode="nearest")
-            i = uniform_filter1d(inner.mean(axis=1), ALONG_PX, mode="nearest")
             # the edge strip's centre is (EDGE_PX − 1)/2 px in, the inner one k − 1/2 px:
-            # the gradient between them, the border pixel's value extrapolated outward
-            # along it, and along the edge the largest (nearest) over the averaging window
+            # the gradient between them per line across the edge, 0 on a line whose
+            # profile jumps (an occluding edge: the strips see two surfaces, and the
+            # step is no slope of the border's surface)
             c_edge = 0.5 * (EDGE_PX - 1)
-            g = np.maximum((e - i) / (k - 0.5 - c_edge), 0.0)
-            wb = maximum_filter1d(e + g * c_edge, ALONG_PX, mode="nearest")
+            e_line = edge.mean(axis=1)
+            g_line = (e_line - inner.mean(axis=1)) / (k - 0.5 - c_edge)
+            g_line[_jumps(profile)] = 0.0
+            # means along the edge: the camera's noise, amplified by the length of the
+            # band, would otherwise bend the continuation at random
+            e = uniform_filter1d(e_line, ALONG_PX, mode="nearest")
+            g = np.maximum(uniform_filter1d(g_line, ALONG_PX, mode="nearest"), 0.0)
+            # the border pixel's value extrapolated outward along it, along the edge the
+            # largest (nearest) over the averaging window, and never behind the line's
+            # own border strip (a step along the edge, a corner)
+            wb = np.maximum(maximum_filter1d(e + g * c_edge, ALONG_PX, mode="nearest"), e_line)
             band = f * float(continuation_m) * wb  # f · L / D
             sides.append(
                 Continuation(
@@ -383,6 +395,13 @@ class FreeSpace:
             H, W = self.shape
             out[i] = (u0 >= 0) & (u1 <= W - 1) & (v0 >= 0) & (v1 <= H - 1)
         return out.reshape(shape)
+
+
+def _jumps(profile: F64) -> Bool:
+    """(n,) True where a line (a row of ``profile`` (n, m), inverse depths across the
+    edge) steps by more than ``JUMP_REL`` of its inverse depth between neighbours."""
+    step = np.abs(np.diff(profile, axis=1)) / np.minimum(profile[:, 1:], profile[:, :-1])
+    return np.asarray(step.max(axis=1) > JUMP_REL)
 
 
 def _fill_nearest(D: F32, valid: Bool) -> F32:

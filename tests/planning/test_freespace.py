@@ -13,7 +13,6 @@ report it; the converse share (free balls reported) is measured and bounded.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from numpy.typing import NDArray
 from scipy.ndimage import distance_transform_edt
 
@@ -271,12 +270,6 @@ def test_an_approaching_plane_is_continued_along_itself() -> None:
     assert behind.max() < 1e-5  # float32 depth
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="freespace.from_depth: the along-edge mean (uniform_filter1d, mode='nearest') "
-    "pulls w_b toward the interior within ALONG_PX/2 of a corner: there the continuation "
-    "lies behind the border pixel's depth",
-)
 def test_the_border_depth_holds_up_to_the_corners() -> None:
     """Past the top edge (the plane does not change along v, g = 0) no column's
     continuation lies behind its own border pixel's depth, the corners included."""
@@ -356,3 +349,25 @@ def test_balls_at_the_camera_plane_are_shadow_only_in_the_view() -> None:
     r = np.array([0.8, 0.8, 0.8, 0.05])
     hit = fs.shadow_hits(x, r)
     assert hit.tolist() == [True, False, False, False]
+
+
+def test_an_occluding_edge_is_no_slope() -> None:
+    """A near plate across the bottom strip in front of a far floor (a step in depth
+    between the border strip and the strip inside it): the step adds no gradient, so the
+    plate is continued at its own depth past the edge, not toward the camera; a plane
+    that does approach the camera across the same strip still is."""
+    _, v = np.meshgrid(np.arange(W), np.arange(H))
+    D = np.full((H, W), 1.4, dtype=np.float32)  # the floor
+    D[v >= H - STRIP_PX // 2] = 0.5  # the plate, up to half the strip in from the edge
+    fs = free_space(D, np.eye(4))
+    bottom = fs.sides[3]
+    assert np.allclose(bottom.g[0], 0.0), bottom.g[0].max()
+    assert np.allclose(bottom.w[0], 2.0, rtol=1e-6)  # the plate's own 1/0.5 m
+    # a ball just in front of the plate's depth, 20 px past the bottom edge: free
+    y = (H - 1 + 20 - K[1, 2]) / K[1, 1]
+    assert not fs.shadow_hits(np.array([0.0, y * 0.45, 0.45]), 0.01)
+    # a plane that approaches the camera toward the bottom edge keeps its gradient
+    yn = (v - K[1, 2]) / K[1, 1]
+    slope = (1.0 / (1.0 + 0.5 * yn)).astype(np.float32)  # z = 1 − 0.5 y
+    g = free_space(slope, np.eye(4)).sides[3].g[0]
+    assert g.min() > 0.5 * 0.5 / K[1, 1]

@@ -23,9 +23,9 @@ SEED = 0
 N_CASES = 20
 COLLIDING = {2, 3, 7, 19}
 """Cases whose plan has a colliding motion (measured: obstacles and surface out of view)."""
-NO_APPROACH = {6, 7, 13}
-"""Cases without a planned approach (where one exists: 6 and 13)."""
-LOW_COVERAGE = {0, 5, 7, 12, 13, 16, 19}
+NO_APPROACH = {7}
+"""Cases without a planned approach (none exists for 7: the audit finds none either)."""
+LOW_COVERAGE = {0, 19}
 """Cases below 90 % coverage of the reachable true surface."""
 GOAL_UNMET = "issue 10: goal not met yet on these cases (docs/planning-suite.md)"
 
@@ -73,7 +73,6 @@ def test_coverage_of_the_reachable_surface(rows: list[dict[str, Any]]) -> None:
     )
 
 
-@pytest.mark.xfail(reason=GOAL_UNMET, strict=False)
 def test_an_approach_wherever_one_exists(rows: list[dict[str, Any]]) -> None:
     ok = [r for r in rows if not r["plan_error"]]
     missing = [
