@@ -13,6 +13,7 @@ from . import db as db_cli
 from . import export as export_cli
 from . import jobs as jobs_cli
 from . import plan as plan_cli
+from . import regate as regate_cli
 from . import robot as robot_cli
 from . import scan as scan_cli
 from . import serve as serve_cli
@@ -40,6 +41,7 @@ serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)
 scan_cli.register(app)
+regate_cli.register(app)
 stitch_cli.register(app)
 
 

@@ -66,7 +66,12 @@ def scan(
         )
         result = scanner.run(p)
         bar.update(task, completed=int(result.reached.sum()), description="processing")
-        res = write_scan_dir(result, out, extra_summary={"scene": scene, "station": station})
+        res = write_scan_dir(
+            result,
+            out,
+            material=cell.world.part.material.name,
+            extra_summary={"scene": scene, "station": station},
+        )
     keys = (
         "completed",
         "coverage_fraction",

@@ -147,7 +147,8 @@ def load_ascans(path: Path) -> ScanAscans:
 
 def load_map(path: Path) -> ScanMap:
     """Read and check one map ``.npz`` (``image``, ``count``, ``origin_m``, ``cell_m``,
-    ``T_base_map``, ``unit``)."""
+    ``T_base_map``, ``unit``); an amplitude map in % FSH comes back in the A-scans' raw
+    envelope units (``image / (100·10^(gain_db/20))``)."""
     a = _load(path)
     _need(a, ("image", "count", "origin_m", "cell_m", "T_base_map"), path.name)
     img, count = np.asarray(a["image"], dtype=np.float64), a["count"]
@@ -164,6 +165,12 @@ def load_map(path: Path) -> ScanMap:
             f"got {origin.shape}, {T.shape} and {cell}"
         )
     unit = str(a["unit"]) if "unit" in a else ""
+    if unit == "%FSH":
+        # The A-scans' scale: the C-scan peaks and the A-scans share one amplitude axis.
+        if "gain_db" not in a:
+            raise NdeExportError(f"{path.name}: a map in %FSH must record its gain_db")
+        img = img / (100.0 * 10.0 ** (float(a["gain_db"]) / 20.0))
+        unit = ""
     return ScanMap(img, count.astype(np.int64), origin, cell, T.astype(np.float64), unit)
 
 

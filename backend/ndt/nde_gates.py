@@ -30,7 +30,7 @@ class GateSettings:
     """
 
     search_start_s: float = 2e-6
-    guard_s: float = 0.4e-6
+    guard_s: float = 0.6e-6
     max_depth_s: float = 12e-6
 
 

@@ -2,11 +2,16 @@
 
 from .errors import ReconstructionError as ReconstructionError
 from .heatmap import render_heatmap as render_heatmap
+from .heatmap import render_layer as render_layer
 from .heatmap import write_heatmap_png as write_heatmap_png
 from .hull_twin import HullTwin as HullTwin
 from .hull_twin import StationTwin as StationTwin
 from .hull_twin import load_twin as load_twin
 from .hull_twin import merge_twins as merge_twins
+from .indications import IndicationRules as IndicationRules
+from .indications import find_indications as find_indications
+from .regate import RegateResult as RegateResult
+from .regate import regate_scan_dir as regate_scan_dir
 from .scan_dir import ScanOutputs as ScanOutputs
 from .scan_dir import write_scan_dir as write_scan_dir
 from .surface_map import SurfaceFrame as SurfaceFrame
@@ -15,10 +20,14 @@ from .twin import Twin as Twin
 from .twin import ball_pivot_mesh as ball_pivot_mesh
 from .twin import build_twin as build_twin
 from .twin import distance_to_mesh as distance_to_mesh
+from .twin import grid_values as grid_values
 from .twin import surface_points as surface_points
 from .ut_maps import CScanLayer as CScanLayer
 from .ut_maps import UtGateConfig as UtGateConfig
 from .ut_maps import UtValues as UtValues
+from .ut_maps import gate_scan as gate_scan
 from .ut_maps import grid_geometry as grid_geometry
 from .ut_maps import ut_cscans as ut_cscans
 from .ut_maps import ut_values as ut_values
+from .ut_outputs import UtOutputs as UtOutputs
+from .ut_outputs import process_ut as process_ut

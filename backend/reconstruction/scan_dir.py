@@ -4,8 +4,10 @@ Layout (docs/scan-format.md)::
 
     telemetry.npz      t, q, T_base_tcp, wrench, contact, laser_points, waypoint, stage, twist
     ascans.npz         samples, T_base_tcp, t, waypoint, segment, sample_rate_hz, frequency_hz
-    cscan_<kind>.npz   image, count, origin_m, cell_m, T_base_map, unit
-    cscan_<kind>.png   heat map, axes in mm, colour bar
+    cscan_<kind>.npz   image, count, origin_m, cell_m, T_base_map, unit, display_range, gates
+    cscan_<kind>.png   heat map (fixed scale), axes in mm, colour bar, un-scanned transparent
+    gates.json         the resolved gate set, gain, material and velocity
+    indications.json   thresholded regions of the thickness and amplitude maps
     friction.npz/.png  μ map; friction_relative.* the per-line relative map
     twin.ply / .glb    mesh with NDT layers
     summary.json       the numbers
@@ -23,9 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.control import STAGES, ScanResult, scan_summary
-from backend.core.arrays import F64
 from backend.ndt import (
-    CScanGrid,
+    GateSet,
     cscan_grid,
     friction_coefficient,
     line_statistics,
@@ -33,20 +34,13 @@ from backend.ndt import (
 )
 
 from .errors import ReconstructionError
-from .heatmap import write_heatmap_png
+from .indications import IndicationRules
 from .surface_map import SurfaceFrame, fit_surface_frame
 from .twin import Twin, build_twin, surface_points
-from .ut_maps import CScanLayer, UtGateConfig, UtValues, grid_geometry, ut_cscans, ut_values
+from .ut_maps import PROBE_FACE_M, CScanLayer, UtGateConfig, UtValues, grid_geometry
+from .ut_outputs import ScaleRanges, UtOutputs, process_ut, save_layer, ut_summary, write_ut_outputs
 
 SCAN = STAGES.index("scan")
-_DISPLAY = {
-    "amplitude": (1.0, "a.u.", "UT amplitude (defect gate)"),
-    "backwall": (1.0, "a.u.", "UT back-wall amplitude"),
-    "tof": (1e6, "us", "UT first-echo time after front wall"),
-    "offset": (1e3, "mm", "probe-surface offset"),
-    "friction": (1.0, "mu", "friction coefficient"),
-    "friction_relative": (1.0, "mu/line median", "friction relative to its line"),
-}
 
 
 @dataclass
@@ -60,6 +54,7 @@ class ScanOutputs:
         layers: C-scan and friction layers.
         frame: The 2D map frame of the surface.
         ut: Gate values per A-scan, or None without A-scans.
+        ut_outputs: Gates, maps and indications of the A-scans, or None without them.
         twin: The digital twin, or None if it could not be built.
     """
 
@@ -69,6 +64,7 @@ class ScanOutputs:
     layers: list[CScanLayer] = field(default_factory=list)
     frame: SurfaceFrame | None = None
     ut: UtValues | None = None
+    ut_outputs: UtOutputs | None = None
     twin: Twin | None = None
 
 
@@ -86,35 +82,17 @@ def _json_safe(v: Any) -> Any:
     return v
 
 
-def _save_layer(
-    d: Path, name: str, grid: CScanGrid, frame: SurfaceFrame, unit: str
-) -> dict[str, Path]:
-    npz = d / f"{name}.npz"
-    np.savez_compressed(
-        npz,
-        image=grid.image,
-        count=grid.count,
-        origin_m=grid.origin_m,
-        cell_m=np.asarray(grid.cell_m),
-        T_base_map=frame.T_base_map,
-        unit=np.asarray(unit),
-    )
-    key = name.removeprefix("cscan_")
-    scale, shown_unit, title = _DISPLAY.get(key, (1.0, unit, key))
-    png = d / f"{name}.png"
-    write_heatmap_png(
-        str(png), grid.image, grid.origin_m, grid.cell_m, title=title, unit=shown_unit, scale=scale
-    )
-    return {f"{name}.npz": npz, f"{name}.png": png}
-
-
 def write_scan_dir(
     result: ScanResult,
     out_dir: str | Path,
     *,
     cell_m: float = 0.002,
-    gates: UtGateConfig | None = None,
-    probe_face_m: float = 0.025,
+    ut_config: UtGateConfig | None = None,
+    gates: GateSet | None = None,
+    material: str | None = None,
+    scales: ScaleRanges | None = None,
+    rules: IndicationRules | None = None,
+    probe_face_m: float = PROBE_FACE_M,
     extra_summary: dict[str, Any] | None = None,
     twin: bool = True,
 ) -> ScanOutputs:
@@ -124,10 +102,19 @@ def write_scan_dir(
         result: The run.
         out_dir: Directory (created).
         cell_m: C-scan / friction cell edge [m].
-        gates: UT gate settings.
-        probe_face_m: Probe face width [m] (un-scanned = farther than half of it).
+        ut_config: Probe delay line and automatic-gate rules.
+        gates: UT gate set (``None`` gates resolve from the A-scans).
+        material: The part's material (``backend.ndt.MATERIALS``); without it there is no
+            thickness map (``regate`` adds it later).
+        scales: User colour ranges by map kind (display units).
+        rules: When the maps call indications.
+        probe_face_m: Probe face width [m] (the C-scan footprint; un-scanned = farther
+            than half of it).
         extra_summary: Merged into summary.json (e.g. ground-truth metrics, job ids).
         twin: Build and export the digital twin.
+
+    Raises:
+        NdtError: An unknown material or a gate outside the A-scan window.
     """
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
@@ -153,18 +140,27 @@ def write_scan_dir(
             "T_base_map": frame.T_base_map.tolist(),
         }
         if len(asc["samples"]):
-            ut = ut_values(asc["samples"], float(asc["sample_rate_hz"]), gates)
-            out.ut = ut
-            off = ut.offset_m[np.isfinite(ut.offset_m)]
+            uo = process_ut(
+                asc,
+                frame,
+                origin_m=origin,
+                shape=shape,
+                cell_m=cell_m,
+                gates=gates,
+                material_name=material,
+                cfg=ut_config,
+                face_m=probe_face_m,
+                rules=rules,
+            )
+            out.ut, out.ut_outputs = uo.readings, uo
+            off = uo.readings.offset_m[np.isfinite(uo.readings.offset_m)]
             out.summary["probe_offset_mean_mm"] = float(off.mean() * 1e3) if off.size else None
             out.summary["probe_offset_std_mm"] = float(off.std() * 1e3) if off.size else None
-            for layer in ut_cscans(
-                ut, asc["T_base_tcp"][:, :3, 3], frame, cell_m=cell_m, origin_m=origin, shape=shape
-            ):
-                out.layers.append(layer)
-                out.files.update(
-                    _save_layer(d, f"cscan_{layer.kind}", layer.grid, frame, layer.unit)
-                )
+            out.layers.extend(uo.layers)
+            out.files.update(
+                write_ut_outputs(d, uo, frame, scales=scales, rules=rules, cfg=ut_config)
+            )
+            out.summary["ut"] = ut_summary(uo)
         else:
             out.summary["probe_offset_std_mm"] = None
         mu = friction_coefficient(tel["wrench"][scan])
@@ -174,7 +170,7 @@ def write_scan_dir(
         for name, vals, unit in (("friction", mu, "1"), ("friction_relative", rel, "1")):
             g = cscan_grid(p2, vals, cell_m, origin_m=origin, shape=shape)
             out.layers.append(CScanLayer(name, unit, g))
-            out.files.update(_save_layer(d, name, g, frame, unit))
+            out.files.update(save_layer(d, name, g, frame, unit, scales=scales))
         fin = mu[np.isfinite(mu)]
         out.summary["friction_mean"] = float(fin.mean()) if fin.size else None
         out.summary["friction_lines"] = {str(k): v for k, v in line_statistics(mu, line).items()}
@@ -218,20 +214,15 @@ def _twin(
         far = dist > probe_face_m
         pts = np.concatenate([pts, result.plan.points_base[far]])
         nrm = np.concatenate([nrm, result.plan.normals_base[far]])
-    layers: dict[str, tuple[F64, F64]] = {}
-    if out.ut is not None:
-        pos = asc["T_base_tcp"][:, :3, 3]
-        layers["amplitude"] = (pos, out.ut.gate_amplitude)
-        layers["backwall"] = (pos, out.ut.backwall_amplitude)
-        layers["tof"] = (pos, out.ut.first_echo_s)
-        layers["offset"] = (pos, out.ut.offset_m)
-    mu = friction_coefficient(tel["wrench"][scan])
-    layers["friction"] = (path, mu)
+    grids = {lay.kind: lay.grid for lay in out.layers}
+    labels = out.ut_outputs.labels if out.ut_outputs is not None else None
     return build_twin(
         pts,
         nrm,
         probe_path_base=path,
         probe_half_width_m=probe_face_m / 2,
-        layers=layers,
+        grids=grids,
+        frame=out.frame,
+        indication_labels=labels,
         color_by="amplitude" if out.ut is not None else "friction",
     )

@@ -2,8 +2,9 @@
 
 Laser hits (and the probe contact centres) with normals from the tool axis at the time
 of each reading → voxel down-sampling → Open3D ball pivoting → one Laplacian smoothing
-pass → a mesh. NDT layers (C-scan values, friction) become vertex attributes and
-colours; vertices farther than half the probe face from the probe's contact path are
+pass → a mesh. NDT layers become vertex attributes and colours: each vertex takes the
+value of the scan's C-scan grid cell it projects into (the grid the PNGs and the export
+use), plus ``indication`` (the id of the indication over it, 0 = none); vertices farther than half the probe face from the probe's contact path are
 marked un-scanned (``scanned = 0``, drawn magenta). Exports PLY (with the attributes)
 and GLB (colours) via trimesh.
 """
@@ -20,10 +21,11 @@ from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from backend.core.arrays import F64
-from backend.ndt import colormap
+from backend.ndt import SCALES, CScanGrid, colormap
 
 from .errors import ReconstructionError
 from .heatmap import NO_DATA_RGB
+from .surface_map import SurfaceFrame
 
 UNSCANNED_RGB = (255, 0, 255)
 
@@ -145,6 +147,16 @@ def ball_pivot_mesh(
     return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.triangles), process=False)
 
 
+def grid_values(grid: CScanGrid, frame: SurfaceFrame, points_base: ArrayLike) -> F64:
+    """Values (N,) of the grid cells that base-frame points (N, 3) project into; NaN outside."""
+    rows, cols = grid.cell_of(frame.to_2d(points_base))
+    h, w = grid.image.shape
+    ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    out = np.full(len(rows), np.nan)
+    out[ok] = grid.image[rows[ok], cols[ok]]
+    return out
+
+
 def build_twin(
     points: ArrayLike,
     normals: ArrayLike,
@@ -152,6 +164,9 @@ def build_twin(
     probe_path_base: ArrayLike,
     probe_half_width_m: float,
     layers: dict[str, tuple[F64, F64]] | None = None,
+    grids: dict[str, CScanGrid] | None = None,
+    frame: SurfaceFrame | None = None,
+    indication_labels: ArrayLike | None = None,
     color_by: str = "scanned",
     layer_radius_m: float = 0.004,
 ) -> Twin:
@@ -165,8 +180,11 @@ def build_twin(
             un-scanned.
         layers: name → (positions (M, 3) [m], values (M,)); each vertex takes the value
             of the nearest position within ``layer_radius_m`` (else NaN).
+        grids: name → C-scan grid in ``frame``: each vertex takes its cell's value.
+        frame: The grids' map frame (required with ``grids``).
+        indication_labels: (H, W) indication ids on the grids' cells → layer ``indication``.
         color_by: Layer shown as vertex colours (viridis; un-scanned magenta).
-        layer_radius_m: Search radius of the layer lookup [m].
+        layer_radius_m: Search radius of the ``layers`` lookup [m].
     """
     mesh = ball_pivot_mesh(points, normals)
     V = np.asarray(mesh.vertices)
@@ -182,21 +200,37 @@ def build_twin(
             continue
         dd, ii = cKDTree(pos[ok]).query(V)
         out[name] = np.where(dd <= layer_radius_m, val[ok][ii], np.nan)
+    if grids:
+        if frame is None:
+            raise ReconstructionError("grid layers need the map frame they live in")
+        for name, g in grids.items():
+            out[name] = grid_values(g, frame, V)
+        if indication_labels is not None:
+            lab = np.asarray(indication_labels, dtype=np.float64)
+            ref = next(iter(grids.values()))
+            out["indication"] = grid_values(
+                CScanGrid(lab, ref.origin_m, ref.cell_m, ref.count), frame, V
+            )
     colour_twin(mesh, out, color_by)
     return Twin(mesh, out, color_by)
 
 
 def colour_twin(mesh: trimesh.Trimesh, layers: dict[str, F64], color_by: str) -> None:
-    """Set vertex colours from a layer (viridis; NaN grey; un-scanned magenta)."""
+    """Set vertex colours from a layer (viridis on its fixed scale; NaN grey; un-scanned magenta)."""
     scanned = layers["scanned"] > 0.5
     if color_by == "scanned" or color_by not in layers:
         rgb = np.where(scanned[:, None], np.array([[60, 170, 90]]), np.array([UNSCANNED_RGB]))
     else:
         v = layers[color_by]
         fin = v[np.isfinite(v)]
-        lo, hi = (
-            (float(np.percentile(fin, 1)), float(np.percentile(fin, 99))) if fin.size else (0, 1)
-        )
+        if color_by in SCALES:
+            lo, hi = SCALES[color_by].range_si
+        else:
+            lo, hi = (
+                (float(np.percentile(fin, 1)), float(np.percentile(fin, 99)))
+                if fin.size
+                else (0, 1)
+            )
         rgb = colormap(v, lo, hi, nan_rgb=NO_DATA_RGB).astype(np.int64)
         rgb[~scanned] = UNSCANNED_RGB
     rgba = np.concatenate([rgb, np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)

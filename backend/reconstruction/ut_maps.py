@@ -1,33 +1,42 @@
-"""UT gates along a scan → probe offset, amplitude and TOF values → C-scan grids.
+"""UT gates along a scan → calibrated values per A-scan → filled C-scan layers on the map.
 
-Gates (``backend.ndt.gates``), per A-scan:
-
-* front wall: the first echo after ``search_start_s`` reaching half the window maximum;
-  its time gives the probe–surface (couplant) offset ``c_w·t_fw/2 − delay_path``;
-* back wall: the largest echo in an interface-triggered gate after the front wall;
-* defect gate: interface-triggered, from just after the front wall to just before the
-  median back wall; its peak amplitude maps delaminations;
-* first echo: the time (after the front wall) of the first echo above half the median
-  back-wall amplitude — the depth of the shallowest reflector.
+The gating itself is ``backend.ndt.read_ascans`` with a :class:`~backend.ndt.GateSet`
+(front wall → offset; back-wall, defect and thickness gates; % FSH at a recorded gain;
+depths from the material's velocity). Each A-scan's values are painted over the probe's
+face (``backend.ndt.footprint_grid``, nearest centre wins) on one grid in the map frame
+(``SurfaceFrame``), the grid every view of the scan shares: PNGs, twin layers, indications
+and the Open NDE export.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from backend.core.arrays import F64
-from backend.ndt import CScanGrid, cscan_grid, front_wall, gate, probe_offset_m
+from backend.ndt import (
+    CScanGrid,
+    GateSet,
+    Resolve,
+    UtReadings,
+    footprint_grid,
+    read_ascans,
+)
 
 from .surface_map import SurfaceFrame
+
+UtValues = UtReadings
+"""Per A-scan gate values (``backend.ndt.UtReadings``)."""
+
+PROBE_FACE_M = 0.025
+"""Edge of the conformable wedge's square face [m] (backend/robot/tools/cw_probe.yaml)."""
 
 
 @dataclass(frozen=True)
 class UtGateConfig:
-    """Gate settings.
+    """The probe's delay line and the automatic gates' rules.
 
     Attributes:
         delay_path_m: Water-equivalent wedge delay line [m] (subtracted from the offset).
@@ -40,71 +49,49 @@ class UtGateConfig:
     delay_path_m: float = 0.010
     couplant_velocity_m_s: float = 1480.0
     search_start_s: float = 2e-6
-    guard_s: float = 0.4e-6
+    guard_s: float = 0.6e-6
     max_depth_s: float = 12e-6
 
+    def gate_set(self) -> GateSet:
+        """The automatic gate set with these rules."""
+        return GateSet(
+            search_start_s=self.search_start_s, guard_s=self.guard_s, max_depth_s=self.max_depth_s
+        )
 
-class UtValues(NamedTuple):
-    """Per A-scan gate values (all (M,)).
 
-    Attributes:
-        offset_m: Probe–surface (couplant) offset [m].
-        front_wall_s: Front-wall time from firing [s].
-        backwall_s: Back-wall time after the front wall [s].
-        backwall_amplitude: Back-wall envelope peak.
-        gate_amplitude: Peak in the defect gate.
-        first_echo_s: Time of the first echo after the front wall [s]; NaN if none.
+def gate_scan(
+    samples: ArrayLike,
+    sample_rate_hz: float,
+    cfg: UtGateConfig | None = None,
+    *,
+    gates: GateSet | None = None,
+    velocity_m_s: float | None = None,
+) -> tuple[UtReadings, GateSet]:
+    """Gate A-scans (M, S); the readings and the resolved gate set.
+
+    Args:
+        samples: (M, S) A-scans.
+        sample_rate_hz: Sampling rate [Hz].
+        cfg: Delay line and automatic-gate rules.
+        gates: Gate set (overrides ``cfg``'s rules); ``None`` gates resolve from the data.
+        velocity_m_s: Laminate velocity [m/s]; ``None``: thickness NaN.
     """
-
-    offset_m: F64
-    front_wall_s: F64
-    backwall_s: F64
-    backwall_amplitude: F64
-    gate_amplitude: F64
-    first_echo_s: F64
+    c = cfg or UtGateConfig()
+    return read_ascans(
+        samples,
+        sample_rate_hz,
+        gates or c.gate_set(),
+        velocity_m_s=velocity_m_s,
+        couplant_velocity_m_s=c.couplant_velocity_m_s,
+        delay_path_m=c.delay_path_m,
+    )
 
 
 def ut_values(
     samples: ArrayLike, sample_rate_hz: float, cfg: UtGateConfig | None = None
 ) -> UtValues:
-    """Gate a batch of A-scans (M, S) sampled at ``sample_rate_hz``."""
-    c = cfg or UtGateConfig()
-    x = np.asarray(samples, dtype=np.float64)
-    fs = float(sample_rate_hz)
-    fw = front_wall(x, sample_rate_hz=fs, search_start_s=c.search_start_s)
-    t_fw = fw.time_of_flight_s
-    offset = probe_offset_m(
-        t_fw, couplant_velocity_m_s=c.couplant_velocity_m_s, delay_path_m=c.delay_path_m
-    )
-    # Stop the back-wall search before the first wedge reverberation at 2·t_fw.
-    t_fw_med = float(np.nanmedian(t_fw)) if np.any(np.isfinite(t_fw)) else 0.0
-    end = min(c.max_depth_s, 0.9 * t_fw_med) if t_fw_med > 0 else c.max_depth_s
-    bw = gate(x, c.guard_s, end, sample_rate_hz=fs, trigger_s=t_fw, mode="peak")
-    bw_med = (
-        float(np.nanmedian(bw.time_of_flight_s))
-        if np.any(np.isfinite(bw.time_of_flight_s))
-        else end
-    )
-    d_end = max(bw_med - c.guard_s, 2.0 * c.guard_s)
-    dg = gate(x, c.guard_s, d_end, sample_rate_hz=fs, trigger_s=t_fw, mode="peak")
-    amp_med = float(np.nanmedian(bw.amplitude)) if np.any(np.isfinite(bw.amplitude)) else 0.0
-    first = gate(
-        x,
-        c.guard_s,
-        bw_med + c.guard_s,
-        sample_rate_hz=fs,
-        trigger_s=t_fw,
-        mode="first",
-        threshold=max(0.5 * amp_med, 1e-6),
-    )
-    return UtValues(
-        offset_m=np.asarray(offset, dtype=np.float64),
-        front_wall_s=np.asarray(t_fw, dtype=np.float64),
-        backwall_s=bw.time_of_flight_s,
-        backwall_amplitude=bw.amplitude,
-        gate_amplitude=dg.amplitude,
-        first_echo_s=first.time_of_flight_s,
-    )
+    """Gate a batch of A-scans (M, S) with the automatic gates (no thickness)."""
+    return gate_scan(samples, sample_rate_hz, cfg)[0]
 
 
 @dataclass(frozen=True)
@@ -112,9 +99,9 @@ class CScanLayer:
     """One C-scan image and what it holds.
 
     Attributes:
-        kind: ``amplitude`` (defect gate), ``backwall`` (back-wall amplitude), ``tof``
-            (first echo after the front wall [s]), ``offset`` (probe offset [m]) or
-            ``friction``.
+        kind: ``amplitude`` (defect gate [% FSH]), ``backwall`` (back-wall echo [% FSH]),
+            ``tof`` (first echo after the front wall [s]), ``thickness`` (its depth [m]),
+            ``offset`` (probe offset [m]), ``friction`` or ``friction_relative`` (1).
         unit: Unit of the values.
         grid: The image.
     """
@@ -143,16 +130,50 @@ def ut_cscans(
     cell_m: float = 0.002,
     origin_m: ArrayLike,
     shape: tuple[int, int],
+    x_axes_base: ArrayLike | None = None,
+    face_m: float = PROBE_FACE_M,
+    resolve: Resolve = "nearest",
 ) -> list[CScanLayer]:
-    """Bin the gate values at the probe positions (M, 3) into C-scan layers."""
+    """Paint the gate values of the A-scans at probe positions (M, 3) over the probe face.
+
+    Args:
+        values: Per A-scan readings.
+        positions_base: (M, 3) probe centres (tcp) in the base frame [m].
+        frame: The map frame.
+        cell_m: Cell edge [m].
+        origin_m: (2,) grid origin in the map frame [m].
+        shape: (H, W) grid size.
+        x_axes_base: (M, 3) probe x axes (base frame) turning the face; default map x.
+        face_m: Probe face edge [m].
+        resolve: Overlap rule (``nearest`` centre by default).
+
+    Returns:
+        Layers ``amplitude``, ``backwall``, ``tof``, ``thickness`` (only with a velocity),
+        ``offset``.
+    """
     p2 = frame.to_2d(positions_base)
+    ax2 = None
+    if x_axes_base is not None:
+        ax2 = np.asarray(x_axes_base, dtype=np.float64).reshape(-1, 3) @ frame.T_base_map[:3, :2]
 
     def grid(v: ArrayLike) -> CScanGrid:
-        return cscan_grid(p2, v, cell_m, origin_m=origin_m, shape=shape)
+        return footprint_grid(
+            p2,
+            v,
+            cell_m,
+            face_m=face_m,
+            origin_m=origin_m,
+            shape=shape,
+            x_axes_2d=ax2,
+            resolve=resolve,
+        )
 
-    return [
-        CScanLayer("amplitude", "a.u.", grid(values.gate_amplitude)),
-        CScanLayer("backwall", "a.u.", grid(values.backwall_amplitude)),
+    out = [
+        CScanLayer("amplitude", "%FSH", grid(values.defect_fsh)),
+        CScanLayer("backwall", "%FSH", grid(values.backwall_fsh)),
         CScanLayer("tof", "s", grid(values.first_echo_s)),
-        CScanLayer("offset", "m", grid(values.offset_m)),
     ]
+    if np.any(np.isfinite(values.thickness_m)):
+        out.append(CScanLayer("thickness", "m", grid(values.thickness_m)))
+    out.append(CScanLayer("offset", "m", grid(values.offset_m)))
+    return out

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import ValidationError
 
 from backend.formats import PlanDocument, first_error
-from backend.ndt import colormap
+from backend.ndt import SCALES, colormap
 
 from .errors import ViewerError
 
@@ -152,8 +152,8 @@ class TwinView:
     def colours(self, layer: str, *, show_unscanned: bool) -> tuple[U8, tuple[float, float]]:
         """Vertex colours (V, 3) of ``layer`` and the (lo, hi) range of its colour bar.
 
-        The range is the 1st–99th percentile of the layer's finite values, as in the
-        C-scan PNGs, so one outlier does not wash out the map.
+        The range is the layer's fixed scale (``backend.ndt.SCALES``, as in the C-scan PNGs);
+        a layer without one uses the 1st–99th percentile of its finite values.
         """
         n = len(self.mesh.vertices)
         if layer not in self.values:
@@ -162,11 +162,14 @@ class TwinView:
         else:
             v = self.values[layer]
             finite = v[np.isfinite(v)]
-            lo, hi = (
-                (float(np.percentile(finite, 1)), float(np.percentile(finite, 99)))
-                if finite.size
-                else (0.0, 1.0)
-            )
+            if layer in SCALES:  # the fixed scale the PNGs and the twin use
+                lo, hi = SCALES[layer].range_si
+            else:
+                lo, hi = (
+                    (float(np.percentile(finite, 1)), float(np.percentile(finite, 99)))
+                    if finite.size
+                    else (0.0, 1.0)
+                )
             out = colormap(v, lo, hi)
         if show_unscanned and self.scanned is not None:
             out[~self.scanned] = UNSCANNED_RGB

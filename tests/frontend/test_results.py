@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from backend.ndt import SCALES, colormap
 from backend.robot import fk, load_tool_calibration
 from frontend.viewer._results import (
     UNSCANNED_RGB,
@@ -95,8 +96,9 @@ def test_twin_layers_colours_and_pick() -> None:
     assert set(twin.layers) == {"amplitude", "friction"}
     assert twin.scanned is not None and twin.scanned.sum() == 4  # the +x face corners
     colours, (lo, hi) = twin.colours("amplitude", show_unscanned=False)
-    finite = twin.values["amplitude"][np.isfinite(twin.values["amplitude"])]
-    assert (lo, hi) == pytest.approx((np.percentile(finite, 1), np.percentile(finite, 99)))
+    # the fixed, documented scale of the map kind (as the C-scan PNGs), not the data's spread
+    assert (lo, hi) == SCALES["amplitude"].range_si == (0.0, 100.0)
+    np.testing.assert_array_equal(colours[1:], colormap(twin.values["amplitude"][1:], lo, hi))
     assert np.isnan(twin.values["amplitude"][0]) and tuple(colours[0]) == (128, 128, 128)
     with_gaps, _ = twin.colours("amplitude", show_unscanned=True)
     assert np.all(with_gaps[~twin.scanned] == UNSCANNED_RGB)

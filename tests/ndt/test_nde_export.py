@@ -37,9 +37,9 @@ from backend.ndt import (
 from backend.reconstruction import (
     UtGateConfig,
     fit_surface_frame,
+    gate_scan,
     grid_geometry,
     ut_cscans,
-    ut_values,
 )
 from sim.ndt import synthesize_ascans
 from sim.structure import DefectKind
@@ -91,7 +91,7 @@ def make_scan_dir(d: Path, *, seed: int = 0) -> dict[str, Any]:
     pos = T[:, :3, 3]
     frame = fit_surface_frame(pos, T[:, :3, 0], -T[:, :3, 2].mean(axis=0))
     origin, shape = grid_geometry(frame.to_2d(pos), CELL, margin_m=0.0125)
-    ut = ut_values(samples, FS)
+    ut, gates = gate_scan(samples, FS)
     maps = {
         f"cscan_{layer.kind}": (layer.grid, layer.unit)
         for layer in ut_cscans(ut, pos, frame, cell_m=CELL, origin_m=origin, shape=shape)
@@ -107,9 +107,16 @@ def make_scan_dir(d: Path, *, seed: int = 0) -> dict[str, Any]:
             cell_m=np.asarray(g.cell_m),
             T_base_map=frame.T_base_map,
             unit=np.asarray(unit),
+            gain_db=np.asarray(gates.gain_db),
         )
     (d / "summary.json").write_text(json.dumps({"n_ascans": m, "scene": "synthetic"}))
-    return {"samples": samples, "T": T, "ut": ut, "T_base_map": frame.T_base_map}
+    return {
+        "samples": samples,
+        "T": T,
+        "ut": ut,
+        "T_base_map": frame.T_base_map,
+        "gain_db": gates.gain_db,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -250,9 +257,11 @@ def test_ascans_come_back_on_the_grid_each_in_the_cell_below_its_probe(
     # The rest are kept, exactly, under /Private: every A-scan of the scan is in the file.
     assert sorted([*expected.values(), *hidden_index.tolist()]) == list(range(len(samples)))
     np.testing.assert_array_equal(hidden, samples[hidden_index])
-    # The A-scan grid is the C-scans' grid: a cell holds an A-scan where the C-scan counted one.
+    # The A-scan grid is the C-scans' grid: a cell holding an A-scan lies under a probe face
+    # (the filled C-scan paints each A-scan over the 25 mm face, so it covers more cells).
     amp_count = npz(d / "cscan_amplitude.npz")["count"]
-    np.testing.assert_array_equal(filled, amp_count.T > 0)
+    assert np.all(amp_count.T[filled] > 0)
+    assert (amp_count > 0).sum() > 2 * filled.sum()
 
 
 def test_cscans_come_back_exactly_with_their_status(
@@ -272,7 +281,11 @@ def test_cscans_come_back_exactly_with_their_status(
             st = by_name[f"C-scan {layer} status"]
             assert ds["dataClass"] == cls and st["dataClass"] == "CScanStatus"
             got = f[ds["path"]][()]
-            np.testing.assert_array_equal(got, src["image"].T)  # NaN = not measured, as there
+            # NaN = not measured, as there; peaks on the A-scans' raw scale, not % FSH
+            want = src["image"].T
+            if layer != "tof":
+                want = want / (100.0 * 10.0 ** (float(src["gain_db"]) / 20.0))
+            np.testing.assert_allclose(got, want, rtol=1e-12, equal_nan=True)
             np.testing.assert_array_equal(f[st["path"]][()], (src["count"].T > 0).astype(np.uint8))
             u, v = ds["dimensions"]
             assert (u["offset"], v["offset"]) == tuple(src["origin_m"])
@@ -448,7 +461,9 @@ def test_api_download_of_a_scan_job_s_files(
         (tmp_path / "got.nde").write_bytes(r.content)
         with h5py.File(tmp_path / "got.nde", "r") as f:
             got = f[f"{GROUP}/2-CScanPeak"][()]
-        np.testing.assert_array_equal(got, npz(scan[0] / "cscan_amplitude.npz")["image"].T)
+        amp = npz(scan[0] / "cscan_amplitude.npz")
+        raw = amp["image"].T / (100.0 * 10.0 ** (float(amp["gain_db"]) / 20.0))
+        np.testing.assert_allclose(got, raw, rtol=1e-12, equal_nan=True)
         r = client.get(f"/api/v1/scans/{aborted_id}/export.nde")
         assert r.status_code == 404 and "no stored A-scans" in r.json()["detail"]
         assert (

@@ -38,10 +38,13 @@ def test_surface_frame_round_trip_and_axes() -> None:
 def test_heatmap_has_axes_colour_bar_and_grey_gaps() -> None:
     img = np.arange(20 * 30, dtype=float).reshape(20, 30)
     img[5:8, 5:8] = np.nan
-    out = render_heatmap(img, [0.0, 0.0], 0.002, title="t", unit="a.u.")
-    assert out.ndim == 3 and out.shape[1] > 30 * 8
-    # The NaN cells are drawn grey, the rest in colour.
-    assert (np.all(out == (90, 90, 90), axis=2)).sum() > 0
+    scanned = np.ones(img.shape, dtype=bool)
+    scanned[15:, 20:] = False
+    out = render_heatmap(img, [0.0, 0.0], 0.002, title="t", unit="a.u.", scanned=scanned)
+    assert out.ndim == 3 and out.shape[2] == 4 and out.shape[1] > 30 * 8
+    # Scanned cells without a value are grey; un-scanned cells are transparent.
+    assert (np.all(out == (90, 90, 90, 255), axis=2)).sum() == 9 * 64
+    assert (out[..., 3] == 0).sum() == 5 * 10 * 64
     ok, buf = cv2.imencode(".png", out)
     assert ok and len(buf) > 1000
 
