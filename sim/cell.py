@@ -95,6 +95,28 @@ class SimCell:
         """Put the (unwrapped) robot at rest at ``q`` (6,) [rad], time zero."""
         self.sim_robot.reset(np.asarray(q, dtype=np.float64))
 
+    def restore_robot(self, q: ArrayLike, *, force_n: float = 0.0) -> None:
+        """Put the arm at rest at a recorded configuration ``q`` (6,) [rad], time zero, with
+        the sprung probe compressed to hold the recorded pressing force ``force_n`` [N].
+
+        What a resumed scan starts from after its worker (and this cell's state) died: a
+        plain reset leaves the spring uncompressed, so an arm recorded pressing on the part
+        would start with its face inside the part (5 mm at 50 N) and the contact would
+        throw the probe. The arm's velocity, the couplant film and the controller's state
+        are not restored.
+        """
+        import mujoco
+
+        self.reset_robot(q)
+        pc = self.physics
+        if force_n <= 0.0:
+            return
+        j = pc.probe_joint_id
+        k = float(pc.model.jnt_stiffness[j])
+        lo, hi = (float(v) for v in pc.model.jnt_range[j])
+        pc.data.qpos[pc.probe_qpos_adr] = np.clip(-force_n / k * pc._probe_sign, lo, hi)
+        mujoco.mj_forward(pc.model, pc.data)
+
     @property
     def T_base_part(self) -> F64:
         """Part pose (4, 4) in the base frame."""

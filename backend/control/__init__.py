@@ -7,6 +7,14 @@ directory (:func:`write_scan_dir`). Only ``backend.hardware`` Protocols are used
 """
 
 from .acquisition import TriggeredProbe as TriggeredProbe
+from .checkpoint import MotionFn as MotionFn
+from .checkpoint import ResumeFrom as ResumeFrom
+from .checkpoint import SegmentCheckpoint as SegmentCheckpoint
+from .checkpoint import checkpoint_bytes as checkpoint_bytes
+from .checkpoint import recorder_from_parts as recorder_from_parts
+from .checkpoint import segment_standoff_m as segment_standoff_m
+from .checkpoint import segment_starts as segment_starts
+from .checkpoint import standoff_configuration as standoff_configuration
 from .config import ScanConfig as ScanConfig
 from .errors import ControlError as ControlError
 from .errors import PlanFormatError as PlanFormatError

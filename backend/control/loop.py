@@ -94,6 +94,10 @@ class ControlLoop:
         self._filter = LaserPlaneFilter(math.radians(self.cfg.laser_jump_deg))
         self._plan: ScanPlan | None = None
         self._shots: list[tuple[float, int, int]] = []
+        self._mark = (0, 0)  # recorder rows and A-scans at the last segment checkpoint
+        self._clear = False  # at rest clear of the surface: a stop needs no retract
+        self.resume_lift_m = 0.0
+        """How far a resumed scan lifted off before moving [m]."""
 
     # --- one period -------------------------------------------------------------------
     def _progress(self, stage: str) -> None:

@@ -48,6 +48,9 @@ class Recorder:
     ascan_segment: list[int] = field(default_factory=list)
     sample_rate_hz: float = float("nan")
     frequency_hz: float = float("nan")
+    t_offset_s: float = 0.0
+    """Added to every recorded time [s]: a resumed scan's cell starts its clock at zero, its
+    rows follow the interrupted attempt's."""
 
     def add(
         self,
@@ -67,7 +70,7 @@ class Recorder:
             pts = np.full((3, 3), np.nan)
         else:
             pts = laser.points_tcp @ T[:3, :3].T + T[:3, 3]
-        r["t"].append(state.t_s)
+        r["t"].append(state.t_s + self.t_offset_s)
         r["q"].append(state.q)
         r["T_base_tcp"].append(T)
         r["wrench"].append(state.wrench_tcp)
@@ -82,7 +85,7 @@ class Recorder:
         """Record one A-scan with its pose."""
         self.ascans.append(np.asarray(scan.samples, dtype=np.float32))
         self.ascan_pose.append(np.asarray(scan.T_base_tcp, dtype=np.float64))
-        self.ascan_t.append(t_s)
+        self.ascan_t.append(t_s + self.t_offset_s)
         self.ascan_waypoint.append(waypoint)
         self.ascan_segment.append(segment)
         self.sample_rate_hz = float(scan.sample_rate_hz)
@@ -90,6 +93,36 @@ class Recorder:
 
     def __len__(self) -> int:
         return len(self.rows["t"])
+
+    def extend(self, telemetry: dict[str, NDArray[Any]], ascans: dict[str, NDArray[Any]]) -> None:
+        """Append rows and A-scans recorded before (arrays as :meth:`telemetry` and
+        :meth:`ascan_arrays` give them; times are taken as they are, without the offset)."""
+        n = len(telemetry["t"])
+        for k, rows in self.rows.items():
+            rows.extend(list(np.asarray(telemetry[k])[:n]))
+        m = len(ascans.get("t", ()))
+        if m == 0:
+            return
+        samples = np.asarray(ascans["samples"], dtype=np.float32)
+        self.ascans.extend(list(samples))
+        self.ascan_pose.extend(list(np.asarray(ascans["T_base_tcp"], dtype=np.float64)))
+        self.ascan_t.extend(float(t) for t in ascans["t"])
+        self.ascan_waypoint.extend(int(w) for w in ascans["waypoint"])
+        self.ascan_segment.extend(int(g) for g in ascans["segment"])
+        self.sample_rate_hz = float(ascans["sample_rate_hz"])
+        self.frequency_hz = float(ascans["frequency_hz"])
+
+    def since(
+        self, row: int, ascan: int
+    ) -> tuple[dict[str, NDArray[Any]], dict[str, NDArray[Any]]]:
+        """Telemetry arrays of the rows from ``row`` on and A-scan arrays from ``ascan`` on."""
+        tel = {k: v[row:] for k, v in self.telemetry().items()}
+        asc = self.ascan_arrays()
+        out = {
+            k: (v[ascan:] if k not in ("sample_rate_hz", "frequency_hz") else v)
+            for k, v in asc.items()
+        }
+        return tel, out
 
     def telemetry(self) -> dict[str, NDArray[Any]]:
         """Arrays: t (N,), q (N, 6), T_base_tcp (N, 4, 4), wrench (N, 6), laser_points

@@ -15,6 +15,7 @@ free motions built from periods, are :class:`~backend.control.loop.ControlLoop`'
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,7 @@ from numpy.typing import NDArray
 from backend.core.arrays import F64
 from backend.robot import ik_tcp, nearest_solution
 
+from .checkpoint import ResumeFrom, SegmentCheckpoint, segment_standoff_m, segment_starts
 from .errors import ControlError, ProtectiveStopError
 from .force import PIState, normal_force_n
 from .loop import ControlLoop
@@ -62,37 +64,70 @@ class ContactScanner(ControlLoop):
     ``on_state`` and ``check``.
     """
 
-    def run(self, plan: ScanPlan) -> ScanResult:
-        """Execute the plan; protective stops end it early (see :class:`ScanResult`)."""
+    def run(
+        self,
+        plan: ScanPlan,
+        *,
+        resume: ResumeFrom | None = None,
+        on_segment: Callable[[SegmentCheckpoint], None] | None = None,
+    ) -> ScanResult:
+        """Execute the plan; protective stops end it early (see :class:`ScanResult`).
+
+        Args:
+            plan: The plan.
+            resume: Continue an interrupted scan: retract from wherever the arm is, take
+                the checked motion to the first incomplete segment, go on from there; the
+                recording starts with the completed segments' (``resume.recorder``).
+            on_segment: Called when a segment's (contact run's) last waypoint is reached,
+                with what was recorded since the previous call (see
+                :mod:`backend.control.checkpoint`); the scan goes on when it returns.
+        """
         t0 = time.perf_counter()
         self._n = len(plan)
         self._plan = plan
+        starts = segment_starts(plan, lift_gap_m=self.cfg.lift_gap_m)
+        last_of = {b - 1: k - 1 for k, b in enumerate(starts) if k > 0}
+        last_of[len(plan) - 1] = len(starts) - 1
         reached = np.zeros(len(plan), dtype=bool)
+        first = 0
+        if resume is not None:
+            self.rec = resume.recorder
+            first = resume.first_waypoint
+            reached[:first] = True
+        self._mark = (len(self.rec), len(self.rec.ascans))
         reason = message = None
         try:
-            self._approach(plan)
-            self._couple(plan, 0)
-            self._settle()
-            for i in range(len(plan)):
-                if i > 0 and plan.transfers is not None:
+            if resume is None:
+                self._approach(plan)
+                self._couple(plan, 0)
+                self._settle()
+            else:
+                self._resume_to(plan, resume)
+            for i in range(first, len(plan)):
+                if i > first and plan.transfers is not None:
                     # the planner's decision: a checked transfer, else a step in contact
                     if i in plan.transfers:
                         self._planned_transfer(plan, i, plan.transfers[i])
-                elif i > 0 and plan.segment[i] != plan.segment[i - 1]:
+                elif i > first and plan.segment[i] != plan.segment[i - 1]:
                     gap = float(np.linalg.norm(plan.points_base[i] - plan.points_base[i - 1]))
                     if gap > self.cfg.lift_gap_m:
                         self._transfer(plan, i)
                 self._goto_waypoint(plan, i)
                 reached[i] = True
+                if on_segment is not None and i in last_of:
+                    self._checkpoint(on_segment, last_of[i], i + 1)
         except ProtectiveStopError as stop:
             reason, message = stop.reason, stop.message
-            self._safe_retract()
+            if not self._clear:
+                self._safe_retract()
         except BaseException:
-            self._safe_retract()
+            if not self._clear:
+                self._safe_retract()
             self._collect_shots()
             raise
         else:
-            self._retract()
+            if first < len(plan):
+                self._retract()  # (a resume with every segment done has retracted already)
         self._collect_shots()
         return ScanResult(
             recorder=self.rec,
@@ -103,6 +138,61 @@ class ContactScanner(ControlLoop):
             wall_time_s=time.perf_counter() - t0,
             plan=plan,
         )
+
+    # --- segments and resuming -------------------------------------------------------
+    def _checkpoint(
+        self, on_segment: Callable[[SegmentCheckpoint], None], segment: int, next_wp: int
+    ) -> None:
+        """Hand what was recorded since the last checkpoint to ``on_segment``."""
+        self._collect_shots()  # this segment's A-scans out of the acquisition buffer
+        tel, asc = self.rec.since(*self._mark)
+        self._mark = (len(self.rec), len(self.rec.ascans))
+        s = self.robot.state()
+        t = float(s.t_s + self.rec.t_offset_s)
+        f = normal_force_n(s.wrench_tcp)
+        on_segment(SegmentCheckpoint(segment, next_wp, tel, asc, s.q.copy(), t, f))
+
+    def _resume_to(self, plan: ScanPlan, r: ResumeFrom) -> None:
+        """Retract clear of the surface, then the checked motion to the standoff above the
+        resumed segment's first waypoint, couple and settle there."""
+        b = r.first_waypoint
+        self._wp = min(b, len(plan) - 1)
+        self._stage = "approach"
+        self._progress("retract")
+        self.resume_lift_m = self._lift_clear(segment_standoff_m(plan, b, self.cfg.standoff_m))
+        if b >= len(plan):
+            return
+        self._progress("approach")
+        self._clear = True  # retracted and at rest: a failure to plan leaves it there
+        path, times = r.motion(self.robot.state().q.copy())
+        self._clear = False
+        self._check_at(path[0], f"resume motion to waypoint {b}", self.cfg.approach_tolerance_rad)
+        self._follow(path, times, plan.speed_scale)
+        self._couple(plan, b)
+        self._settle()
+
+    def _lift_clear(self, standoff_m: float) -> float:
+        """Back off along the tool axis until the tcp is ``standoff_m`` clear of the surface
+        (the nearest laser return; in contact: all of it); no return means farther than
+        the lasers reach, so no lift. Unguarded, like a protective retract: the arm may
+        start pressed onto the part. Returns the lift [m]."""
+        s = self.robot.state()
+        hits = self.lasers.read().points_tcp[:, 2]
+        hits = hits[np.isfinite(hits)]
+        clearance = float(hits.min()) if hits.size else standoff_m
+        if normal_force_n(s.wrench_tcp) > self.cfg.safety.contact_force_n:
+            clearance = 0.0
+        lift = float(np.clip(standoff_m - clearance, 0.0, standoff_m))
+        speed = self.cfg.safety.retract_speed_m_s
+        if lift > 1e-4:
+            twist = np.concatenate([-speed * s.T_base_tcp[:3, 2], np.zeros(3)])
+            for _ in range(max(1, round(lift / speed / self.robot.control_period_s))):
+                self._step(twist, compute_s=0.0, guard="none")
+        self.robot.stop()
+        for _ in range(int(0.5 / self.robot.control_period_s)):
+            if np.max(np.abs(self._step(None, compute_s=0.0, guard="none").qd)) < 1e-4:
+                break
+        return lift
 
     # --- stages -----------------------------------------------------------------------
     def _target_pose(self, plan: ScanPlan, i: int, standoff: float) -> F64:

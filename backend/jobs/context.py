@@ -149,6 +149,33 @@ class JobContext:
         if now > self.deadline:
             raise JobTimedOut(f"timed out after {self.timeout_s:g} s")
 
+    def read_checkpoint(self) -> dict[str, Any] | None:
+        """The durable progress an earlier attempt of this job saved, or None."""
+        return lifecycle.read_checkpoint(self.session_factory, job_id=self.job_id)
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], *, session: Session | None = None
+    ) -> None:
+        """Save durable progress (JSON) that a later attempt reads back (fenced: only while
+        this attempt owns the job). ``session``: commit it with that session's rows.
+
+        Raises:
+            JobLost: The attempt no longer owns the job.
+        """
+        owned = lifecycle.save_checkpoint(
+            self.session_factory,
+            job_id=self.job_id,
+            attempt=self.attempt,
+            checkpoint=checkpoint,
+            session=session,
+        )
+        if not owned:
+            with self._lock:
+                self._lost = True
+            raise JobLost(
+                f"job {self.job_id} attempt {self.attempt} is no longer owned by this worker"
+            )
+
     def publish(self, event_type: str, data: dict[str, Any]) -> None:
         """Send live telemetry to subscribers (not persisted).
 

@@ -24,6 +24,7 @@ from .errors import JobError
 from .kinds_sim import SceneName, load_builtin_scene
 from .references import RowId, read_plan_document
 from .registry import job_kind
+from .scan_resume import ScanProgress, plan_resume
 
 PUBLISH_PERIOD_S = 0.04
 """Wall-clock period of ``robot.state`` events [s] (25 Hz)."""
@@ -34,7 +35,12 @@ _MEDIA = {
     ".ply": "application/x-ply",
     ".glb": "model/gltf-binary",
 }
-_CSCAN_KINDS = {"amplitude": "amplitude", "tof": "tof", "friction": "friction"}
+_CSCAN_KINDS = {
+    "amplitude": "amplitude",
+    "tof": "tof",
+    "thickness": "thickness",
+    "friction": "friction",
+}
 
 
 class ScanFaults(BaseModel):
@@ -82,13 +88,28 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     scene = load_builtin_scene(params.scene)
     # the robot stands where the capture was taken; the scan starts with the approach
     q0 = start_configuration(plan, scene=scene.name, station=params.station)
+    cfg = ScanConfig(speed_m_s=params.speed, ut_spacing_m=params.ut_spacing)
+    progress = ScanProgress(ctx, plan_id=plan_id)
+    resume = None
+    if progress.resuming:
+        ctx.report(0.02, stage="resume planning", message="collision model of the plan")
+        resume = plan_resume(ctx, progress, plan, lift_gap_m=cfg.lift_gap_m, seed=params.seed)
+        # The simulated cell died with the worker: the arm is put at rest where the scan last
+        # recorded it durably (docs/jobs.md, "Resuming a scan"), and retracts from there.
+        q_last = progress.robot_q
+        assert q_last is not None  # resuming means an earlier attempt recorded one
+        q0 = q_last
+        progress.start_attempt(t_offset_s=resume.recorder.t_offset_s)
     faults = None
     if params.faults is not None:
         faults = Faults(tuple(params.faults.blocked_lasers), params.faults.force_spike)
     cell = build_cell(scene, params.station, q0=q0, seed=params.seed, faults=faults)
+    if resume is not None:
+        cell.restore_robot(q0, force_n=progress.robot_force_n)  # pressed on the part, maybe
     last = [0.0]
 
     def on_state(s: Any, force_n: float) -> None:
+        progress.on_state(s.q, s.t_s, force_n)
         now = time.monotonic()
         if now - last[0] >= PUBLISH_PERIOD_S:
             last[0] = now
@@ -105,7 +126,6 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
     def on_progress(i: int, n: int, stage: str) -> None:
         ctx.report(0.05 + 0.8 * i / max(n, 1), stage=stage, message=f"waypoint {i + 1} of {n}")
 
-    cfg = ScanConfig(speed_m_s=params.speed, ut_spacing_m=params.ut_spacing)
     scanner = ContactScanner(
         cell.robot,
         cell.lasers,
@@ -115,13 +135,28 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
         on_state=on_state,
         check=ctx.check_cancelled,
     )
-    result = scanner.run(plan)
+    rows_before = 0 if resume is None else len(resume.recorder)
+    result = scanner.run(plan, resume=resume, on_segment=progress.on_segment)
+    if resume is not None:
+        progress.note_resume(
+            {
+                "attempt": ctx.attempt,
+                "segment": resume.segment,
+                "waypoint": resume.first_waypoint,
+                "rows_before": rows_before,
+                "lift_m": scanner.resume_lift_m,
+                "motion": progress.planned_motion,
+            }
+        )
     ctx.report(0.87, stage="processing")
     with tempfile.TemporaryDirectory() as tmp:
         from backend.reconstruction import write_scan_dir
 
+        extra: dict[str, Any] = {"scene": params.scene, "station": params.station}
+        if progress.data["resumes"]:
+            extra["resumed"] = progress.data["resumes"]
         out = write_scan_dir(
-            result, tmp, extra_summary={"scene": params.scene, "station": params.station}
+            result, tmp, material=cell.world.part.material.name, extra_summary=extra
         )
         ctx.report(0.95, stage="storing")
         ids = _persist(ctx, params, plan_id, out)
@@ -130,7 +165,7 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
             f"protective stop ({result.stop_reason}): {result.stop_message}; "
             f"scan {ids['scan_id']} keeps the data recorded so far"
         )
-    return {**ids, "summary": out.summary}
+    return {**ids, "summary": out.summary, "resumed": progress.data["resumes"]}
 
 
 def _persist(ctx: JobContext, params: ScanParams, plan_id: str, out: Any) -> dict[str, Any]:

@@ -156,13 +156,64 @@ def finish(
     values: dict[str, Any] = {
         "state": state,
         "finished_at": utcnow(),
-        "result": result,
         "error": error,
         "message": message,
     }
+    if result is not None:
+        # Otherwise the column keeps what the attempt saved (a scan's checkpoint: the data
+        # of its completed segments stays named by a failed or cancelled job).
+        values["result"] = result
     if state == JobState.succeeded:
         values["progress"] = 1.0
     return _transition(factory, _fence(job_id, attempt), job_id, values)
+
+
+def save_checkpoint(
+    factory: sessionmaker[Session] | None,
+    *,
+    job_id: str,
+    attempt: int,
+    checkpoint: dict[str, Any],
+    session: Session | None = None,
+) -> bool:
+    """Store an owned attempt's durable progress as ``result = {"checkpoint": ...}``.
+
+    Args:
+        factory: Sessions (used when ``session`` is None).
+        job_id: The job.
+        attempt: The attempt writing (the fence).
+        checkpoint: JSON-able progress of the job.
+        session: Commit in this session instead (with what it holds: an artifact row
+            the checkpoint names goes in the same transaction).
+
+    Returns:
+        Whether the attempt still owned the job (nothing was written otherwise).
+    """
+    stmt = (
+        sa.update(Job)
+        .where(_fence(job_id, attempt))
+        .values(result={"checkpoint": checkpoint})
+        .execution_options(synchronize_session=False)
+    )
+    if session is None:
+        assert factory is not None
+        with session_scope(factory) as own:
+            res = own.execute(stmt)
+            return bool(res.rowcount == 1)  # type: ignore[attr-defined]
+    res = session.execute(stmt)
+    if res.rowcount != 1:  # type: ignore[attr-defined]
+        session.rollback()
+        return False
+    session.commit()
+    return True
+
+
+def read_checkpoint(factory: sessionmaker[Session], *, job_id: str) -> dict[str, Any] | None:
+    """The checkpoint an earlier attempt of ``job_id`` saved, or None."""
+    with factory() as session:
+        result = session.scalar(sa.select(Job.result).where(Job.id == job_id))
+    cp = (result or {}).get("checkpoint") if isinstance(result, dict) else None
+    return dict(cp) if isinstance(cp, dict) else None
 
 
 def _transition(
@@ -269,8 +320,9 @@ def interrupted_values(reason: str, last_message: str | None) -> dict[str, Any]:
         "worker_id": None,
         "heartbeat_at": None,
         "message": (
-            f"interrupted{where}: {reason}. The robot may have stopped anywhere: retract it to "
-            "a safe pose, then resume (the scan starts again from its approach) or abort"
+            f"interrupted{where}: {reason}. The robot may have stopped anywhere, even on the "
+            "part: resume (it retracts first, then continues from its last completed "
+            "segment) or abort (the data recorded so far stays stored)"
         ),
     }
 

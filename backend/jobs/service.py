@@ -222,14 +222,15 @@ def decide_interrupted(session: Session, *, job_id: str, resume: bool, by: str |
             "state": JobState.queued,
             "progress": 0.0,
             "max_attempts": max(job.max_attempts, job.attempts + 1),
-            "message": f"resumed by {who} after the robot was made safe; it starts again "
-            "from its approach",
+            "message": f"resumed by {who}: it retracts the robot, then continues from its last "
+            "completed segment",
         }
     else:
         values = {
             "state": JobState.failed,
             "finished_at": utcnow(),
-            "error": f"aborted by {who} after its worker stopped during robot motion",
+            "error": f"aborted by {who} after its worker stopped during robot motion; what it "
+            "recorded stays stored (result.checkpoint)",
         }
     res = session.execute(
         sa.update(Job)

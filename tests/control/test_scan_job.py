@@ -143,3 +143,50 @@ def test_an_unknown_plan_id_fails_the_job_before_the_cell_moves(tmp_path: Path) 
     assert not [e for e in events.events if e.get("topic") == "robot.state"]
     with factory() as s:
         assert crud.list_scans(s)[1] == 0
+
+
+def _npz_image(store: ArtifactStore, digest: str) -> Any:
+    import io
+
+    with np.load(io.BytesIO(store.read_bytes(digest))) as z:
+        return np.where(z["count"] > 0, z["image"], np.nan)
+
+
+def test_regate_remakes_the_maps_from_the_stored_ascans(
+    tmp_path: Path, plan_doc: dict[str, Any]
+) -> None:
+    """A ``regate`` with another material rescales only the thickness map (thickness is
+    v·Δt/2 from unchanged gate times); the scan's own maps stay as they were."""
+    from typing import get_args
+
+    from backend.jobs.kinds_ndt import MaterialName  # (importing it registers the kind)
+    from backend.ndt import MATERIALS
+
+    assert set(get_args(MaterialName)) == set(MATERIALS)  # a job may name every material
+
+    job, _, factory, store, _ = _run(tmp_path, {"scene": "cfrp_plate", "speed": 0.03}, plan_doc)
+    assert job.state == JobState.succeeded, job.error
+    scan_id = job.result["scan_id"]
+    with factory() as s:
+        before = {c.kind.value: c for c in crud.list_cscans(s, scan_id=scan_id)}
+    assert "thickness" in before  # the scene's part is CFRP: the scan recorded its material
+    with factory() as s:
+        regate_id = submit(s, kind="regate", params={"scan_id": scan_id, "material": "GFRP"}).id
+    claim = lifecycle.claim(factory, job_id=regate_id, worker_id="test")
+    assert claim is not None
+    settings = fast_settings(tmp_path, f"sqlite:///{tmp_path / 'jobs.db'}")
+    run_claimed(claim, settings=settings, session_factory=factory, store=store, events=Collect())
+    with factory() as s:
+        row = s.get(Job, regate_id)
+        assert row is not None and row.state == JobState.succeeded, row.error if row else None
+        result = dict(row.result or {})
+        new = [c for c in crud.list_cscans(s, scan_id=scan_id) if c.id in result["cscan_ids"]]
+    assert {c.kind.value for c in new} == {"amplitude", "tof", "thickness"}
+    assert all(c.meta["source"] == "regate" for c in new)
+    by_kind = {c.kind.value: c for c in new}
+    t0 = _npz_image(store, before["thickness"].grid_digest)
+    t1 = _npz_image(store, by_kind["thickness"].grid_digest)
+    np.testing.assert_allclose(t1, t0 * 2700.0 / 2950.0, rtol=1e-9, equal_nan=True)
+    a0 = _npz_image(store, before["amplitude"].grid_digest)
+    a1 = _npz_image(store, by_kind["amplitude"].grid_digest)
+    np.testing.assert_array_equal(a1, a0)
