@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import anyio.to_thread
 from fastapi import FastAPI
 
 from backend import __version__
@@ -41,6 +42,9 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # Blocking routes run in anyio's thread pool; 40 threads contending for the GIL
+        # starve the event loop, so health and streams wait behind the writes.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         services = build_services(settings)
         app.state.services = services
         if start_jobs:

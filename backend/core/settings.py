@@ -70,6 +70,13 @@ class Settings(BaseSettings):
         description="Dramatiq queue name; separate names let deployments share one Redis.",
     )
     job_workers: int = Field(2, ge=1, le=64, description="Inline worker processes.")
+    api_threads: int = Field(
+        4,
+        ge=1,
+        le=256,
+        description="Threads that run the API's blocking routes at once (the others queue); "
+        "few keep the event loop, and /healthz with it, responsive under load (bench/api.py).",
+    )
     job_timeout_s: float = Field(3600.0, gt=0, description="Default wall-clock limit of a job.")
     job_max_attempts: int = Field(
         2, ge=1, description="Attempts before a job whose worker died fails."
