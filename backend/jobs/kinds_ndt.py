@@ -23,10 +23,10 @@ from .context import JobContext
 from .errors import JobError
 from .references import RowId
 from .registry import job_kind
+from .stored_files import store_files
 
 _READ = ("ascans.npz", "summary.json", "gates.json", "twin.ply")
 _CSCAN_KINDS = ("amplitude", "tof", "thickness")
-_MEDIA = {".npz": "application/x-npz", ".png": "image/png", ".json": "application/json"}
 
 
 MaterialName = Literal["CFRP", "GFRP"]
@@ -79,17 +79,8 @@ def regate_job(ctx: JobContext, params: RegateParams) -> dict[str, Any]:
         ctx.report(0.2, stage="gating")
         res = regate_scan_dir(d, gates=gates, material=params.material, scales=params.scales)
         ctx.report(0.8, stage="storing")
-        stored: dict[str, str] = {}
         with ctx.session_factory() as session:
-            for name, path in res.files.items():
-                info = ctx.store.put_file(path)
-                crud.register_artifact(
-                    session,
-                    info=info,
-                    media_type=_MEDIA.get(Path(name).suffix, "application/octet-stream"),
-                    original_name=name,
-                )
-                stored[name] = info.digest
+            stored = store_files(session, ctx.store, res.files)
             ids = []
             for kind in _CSCAN_KINDS:
                 if f"cscan_{kind}.npz" not in stored:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -25,16 +24,10 @@ from .kinds_sim import SceneName, load_builtin_scene
 from .references import RowId, read_plan_document
 from .registry import job_kind
 from .scan_resume import ScanProgress, plan_resume
+from .stored_files import store_files
 
 PUBLISH_PERIOD_S = 0.04
 """Wall-clock period of ``robot.state`` events [s] (25 Hz)."""
-_MEDIA = {
-    ".npz": "application/x-npz",
-    ".png": "image/png",
-    ".json": "application/json",
-    ".ply": "application/x-ply",
-    ".glb": "model/gltf-binary",
-}
 _CSCAN_KINDS = {
     "amplitude": "amplitude",
     "tof": "tof",
@@ -171,17 +164,8 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
 def _persist(ctx: JobContext, params: ScanParams, plan_id: str, out: Any) -> dict[str, Any]:
     from backend.db import ScanState, crud
 
-    digests: dict[str, str] = {}
     with ctx.session_factory() as session:
-        for name, path in out.files.items():
-            info = ctx.store.put_file(path)
-            crud.register_artifact(
-                session,
-                info=info,
-                media_type=_MEDIA.get(Path(name).suffix, "application/octet-stream"),
-                original_name=name,
-            )
-            digests[name] = info.digest
+        digests = store_files(session, ctx.store, out.files)
         state = ScanState.completed if out.summary.get("completed") else ScanState.aborted
         scan = crud.create_scan(
             session,

@@ -39,6 +39,7 @@ from .nde_setup import NdeProbe as NdeProbe
 from .nde_setup import NdeSpecimen as NdeSpecimen
 from .scales import SCALES as SCALES
 from .scales import Scale as Scale
+from .scales import colour_range as colour_range
 from .scales import scale_for as scale_for
 from .tapfusion import TapMetrics as TapMetrics
 from .tapfusion import contact_time as contact_time

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 from .errors import NdtError
 
 
@@ -85,3 +88,16 @@ def scale_for(kind: str, *, vmin: float | None = None, vmax: float | None = None
             f"scale of {kind!r}: vmax ({s.vmax}) must be > vmin ({s.vmin})", field=f"scales.{kind}"
         )
     return s
+
+
+def colour_range(kind: str, values: ArrayLike) -> tuple[float, float]:
+    """The colour range [SI units] of a map or layer of ``kind``: its fixed scale in
+    :data:`SCALES`; a kind without one spans the 1st–99th percentile of the finite values
+    (0–1 when there are none)."""
+    if kind in SCALES:
+        return SCALES[kind].range_si
+    v = np.asarray(values, dtype=np.float64)
+    fin = v[np.isfinite(v)]
+    if not fin.size:
+        return 0.0, 1.0
+    return float(np.percentile(fin, 1)), float(np.percentile(fin, 99))

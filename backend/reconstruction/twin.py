@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from backend.core.arrays import F64
-from backend.ndt import SCALES, CScanGrid, colormap
+from backend.ndt import CScanGrid, colormap, colour_range
 
 from .errors import ReconstructionError
 from .heatmap import NO_DATA_RGB
@@ -222,15 +222,7 @@ def colour_twin(mesh: trimesh.Trimesh, layers: dict[str, F64], color_by: str) ->
         rgb = np.where(scanned[:, None], np.array([[60, 170, 90]]), np.array([UNSCANNED_RGB]))
     else:
         v = layers[color_by]
-        fin = v[np.isfinite(v)]
-        if color_by in SCALES:
-            lo, hi = SCALES[color_by].range_si
-        else:
-            lo, hi = (
-                (float(np.percentile(fin, 1)), float(np.percentile(fin, 99)))
-                if fin.size
-                else (0, 1)
-            )
+        lo, hi = colour_range(color_by, v)
         rgb = colormap(v, lo, hi, nan_rgb=NO_DATA_RGB).astype(np.int64)
         rgb[~scanned] = UNSCANNED_RGB
     rgba = np.concatenate([rgb, np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import ValidationError
 
 from backend.formats import PlanDocument, first_error
-from backend.ndt import SCALES, colormap
+from backend.ndt import colormap, colour_range
 
 from .errors import ViewerError
 
@@ -161,15 +161,7 @@ class TwinView:
             lo, hi = 0.0, 0.0
         else:
             v = self.values[layer]
-            finite = v[np.isfinite(v)]
-            if layer in SCALES:  # the fixed scale the PNGs and the twin use
-                lo, hi = SCALES[layer].range_si
-            else:
-                lo, hi = (
-                    (float(np.percentile(finite, 1)), float(np.percentile(finite, 99)))
-                    if finite.size
-                    else (0.0, 1.0)
-                )
+            lo, hi = colour_range(layer, v)  # the fixed scale the PNGs and the twin use
             out = colormap(v, lo, hi)
         if show_unscanned and self.scanned is not None:
             out[~self.scanned] = UNSCANNED_RGB
