@@ -23,11 +23,11 @@ from .errors import ReconstructionError
 from .hull_twin import load_twin
 from .indications import IndicationRules
 from .surface_map import SurfaceFrame
-from .twin import colour_twin, grid_values
+from .twin import colour_twin, grid_layers
 from .ut_maps import PROBE_FACE_M, UtGateConfig
 from .ut_outputs import ScaleRanges, UtOutputs, process_ut, ut_summary, write_ut_outputs
 
-UT_KINDS = ("amplitude", "backwall", "tof", "thickness", "offset")
+UT_KINDS = ("amplitude", "backwall", "tof", "thickness", "offset", "indication")
 
 
 @dataclass
@@ -109,15 +109,10 @@ def regate_scan_dir(
     res.files.update(write_ut_outputs(d, uo, frame, scales=scales, rules=rules, cfg=ut_config))
     if (d / "twin.ply").is_file():
         twin = load_twin(d / "twin.ply")
-        V = np.asarray(twin.mesh.vertices)
         for k in UT_KINDS:
             twin.layers.pop(k, None)
-        for lay in uo.layers:
-            twin.layers[lay.kind] = grid_values(lay.grid, frame, V)
-        if uo.labels is not None:
-            ref = uo.layers[0].grid
-            lab = type(ref)(uo.labels.astype(np.float64), ref.origin_m, ref.cell_m, ref.count)
-            twin.layers["indication"] = grid_values(lab, frame, V)
+        grids = {lay.kind: lay.grid for lay in uo.layers}
+        twin.layers.update(grid_layers(grids, frame, twin.mesh.vertices, uo.labels))
         twin.color_by = "amplitude"
         colour_twin(twin.mesh, twin.layers, twin.color_by)
         ply, glb = twin.export(d)

@@ -157,6 +157,24 @@ def grid_values(grid: CScanGrid, frame: SurfaceFrame, points_base: ArrayLike) ->
     return out
 
 
+def grid_layers(
+    grids: dict[str, CScanGrid],
+    frame: SurfaceFrame,
+    vertices: ArrayLike,
+    indication_labels: ArrayLike | None = None,
+) -> dict[str, F64]:
+    """Vertex values (V,) of every map grid (one frame and cell grid), plus the layer
+    ``indication`` from (H, W) indication ids on those cells when given."""
+    out = {name: grid_values(g, frame, vertices) for name, g in grids.items()}
+    if indication_labels is not None and grids:
+        lab = np.asarray(indication_labels, dtype=np.float64)
+        ref = next(iter(grids.values()))
+        out["indication"] = grid_values(
+            CScanGrid(lab, ref.origin_m, ref.cell_m, ref.count), frame, vertices
+        )
+    return out
+
+
 def build_twin(
     points: ArrayLike,
     normals: ArrayLike,
@@ -203,14 +221,7 @@ def build_twin(
     if grids:
         if frame is None:
             raise ReconstructionError("grid layers need the map frame they live in")
-        for name, g in grids.items():
-            out[name] = grid_values(g, frame, V)
-        if indication_labels is not None:
-            lab = np.asarray(indication_labels, dtype=np.float64)
-            ref = next(iter(grids.values()))
-            out["indication"] = grid_values(
-                CScanGrid(lab, ref.origin_m, ref.cell_m, ref.count), frame, V
-            )
+        out.update(grid_layers(grids, frame, V, indication_labels))
     colour_twin(mesh, out, color_by)
     return Twin(mesh, out, color_by)
 
