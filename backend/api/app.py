@@ -73,10 +73,21 @@ def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> 
 
 def _include_resource_routers(app: FastAPI) -> None:
     from .deps import ReadAuth
-    from .routes import artifacts, auth, captures, exports, jobs, parts, sessions, sim, viewer
+    from .routes import (
+        artifacts,
+        auth,
+        captures,
+        exports,
+        jobs,
+        parts,
+        reports,
+        sessions,
+        sim,
+        viewer,
+    )
 
     app.include_router(auth.router, prefix="/api/v1")
-    for module in (parts, sessions, captures, jobs, artifacts, sim, exports):
+    for module in (parts, sessions, captures, jobs, artifacts, sim, exports, reports):
         app.include_router(module.router, prefix="/api/v1", dependencies=[ReadAuth])
     app.include_router(viewer.router)
 

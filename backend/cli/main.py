@@ -14,6 +14,7 @@ from . import export as export_cli
 from . import jobs as jobs_cli
 from . import plan as plan_cli
 from . import regate as regate_cli
+from . import report as report_cli
 from . import robot as robot_cli
 from . import scan as scan_cli
 from . import serve as serve_cli
@@ -42,6 +43,7 @@ worker_cli.register(app)
 plan_cli.register(app)
 scan_cli.register(app)
 regate_cli.register(app)
+report_cli.register(app)
 stitch_cli.register(app)
 
 

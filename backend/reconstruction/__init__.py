@@ -19,6 +19,7 @@ from .surface_map import fit_surface_frame as fit_surface_frame
 from .twin import Twin as Twin
 from .twin import ball_pivot_mesh as ball_pivot_mesh
 from .twin import build_twin as build_twin
+from .twin import colour_twin as colour_twin
 from .twin import distance_to_mesh as distance_to_mesh
 from .twin import grid_values as grid_values
 from .twin import surface_points as surface_points

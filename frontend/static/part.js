@@ -13,6 +13,7 @@ function entry(e) {
     title: "On the 3D page: 5 · Twin → Earlier twins → Part's twins, then Open twin" }, "Open in 3D ↗"));
   if (e.kind === "plan" && d.path_length_m) extra.push(el("span", { class: "chip" }, `${(d.path_length_m).toFixed(2)} m path`));
   if (e.kind === "scan" && d.state) extra.push(el("span", { class: `chip state-${d.state}` }, d.state));
+  if (e.kind === "scan" || e.kind === "session") extra.push(el("a", { class: "chip", href: `${API}/${e.kind}s/${e.id}/report.html`, target: "_blank", "data-report": e.id }, "Report ↗"));
   return el("li", { class: `k-${e.kind}`, "data-kind": e.kind },
     el("time", { datetime: e.at }, fmtTime(e.at)),
     el("div", {}, el("strong", {}, e.kind), " · ", e.title, el("div", { class: "muted" }, `id ${e.id}`), el("div", {}, extra)));

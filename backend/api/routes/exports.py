@@ -9,6 +9,7 @@ removed once sent. docs/nde-export.md describes the file.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 from pathlib import Path
@@ -22,8 +23,8 @@ from starlette.background import BackgroundTask
 from backend.api.deps import IdPath, ServicesDep, SessionDep
 from backend.api.schemas.problems import binary_response
 from backend.core.errors import NotFoundError
-from backend.db import crud
-from backend.jobs import JobNotFoundError, get_job
+from backend.db import JobState, crud
+from backend.jobs import JobNotFoundError, get_job, list_jobs
 from backend.ndt import export_nde
 from backend.storage import ArtifactStore
 
@@ -31,7 +32,40 @@ router = APIRouter(prefix="/scans", tags=["exports"])
 
 NDE_MEDIA_TYPE = "application/octet-stream"
 REQUIRED = ("ascans.npz", "cscan_amplitude.npz", "cscan_backwall.npz", "cscan_tof.npz")
+REGATES_SEARCHED = 1000
+"""Newest successful regate jobs looked through for a scan's latest gates."""
 OPTIONAL = ("cscan_offset.npz", "friction.npz", "friction_relative.npz", "summary.json")
+
+
+def scan_artifacts(session: Session, scan_id: str) -> dict[str, str]:
+    """Name → artifact digest of every file of the scan's directory that was stored: its
+    summary and the scan job's files, overlaid by those of the newest successful ``regate``
+    of the scan (its maps, gates and indications replace the scan's).
+
+    Raises:
+        RecordNotFoundError: No scan ``scan_id``.
+    """
+    scan = crud.get_scan(session, scan_id=scan_id)
+    files: dict[str, str] = {}
+    if scan.summary_digest:
+        files["summary.json"] = scan.summary_digest
+    results: list[Any] = []
+    if scan.job_id is not None:
+        with contextlib.suppress(JobNotFoundError):  # a scan row outlives its job
+            results.append(get_job(session, job_id=scan.job_id).result)
+    regates, _ = list_jobs(session, kind="regate", state=JobState.succeeded, limit=REGATES_SEARCHED)
+    latest = next((j for j in regates if (j.params or {}).get("scan_id") == scan_id), None)
+    if latest is not None:
+        results.append(latest.result)
+    for result in results:
+        stored = result.get("artifacts") if isinstance(result, dict) else None
+        if isinstance(stored, dict):
+            files |= {
+                name: digest
+                for name, digest in stored.items()
+                if isinstance(name, str) and isinstance(digest, str) and name == Path(name).name
+            }
+    return files
 
 
 def scan_files(session: Session, scan_id: str) -> dict[str, str]:
@@ -41,21 +75,8 @@ def scan_files(session: Session, scan_id: str) -> dict[str, str]:
         RecordNotFoundError: No scan ``scan_id``.
         NotFoundError: The scan has no stored A-scans or lacks a C-scan grid.
     """
-    scan = crud.get_scan(session, scan_id=scan_id)
-    files: dict[str, str] = {}
-    if scan.summary_digest:
-        files["summary.json"] = scan.summary_digest
-    result: Any = None
-    if scan.job_id is not None:
-        try:
-            result = get_job(session, job_id=scan.job_id).result
-        except JobNotFoundError:
-            result = None
-    stored = result.get("artifacts") if isinstance(result, dict) else None
-    if isinstance(stored, dict):
-        for name in (*REQUIRED, *OPTIONAL):
-            if isinstance(stored.get(name), str):
-                files[name] = stored[name]
+    stored = scan_artifacts(session, scan_id)
+    files = {n: stored[n] for n in (*REQUIRED, *OPTIONAL) if n in stored}
     if "ascans.npz" not in files:
         raise NotFoundError(
             f"scan {scan_id} has no stored A-scans (ascans.npz): only a scan whose job "
@@ -68,7 +89,8 @@ def scan_files(session: Session, scan_id: str) -> dict[str, str]:
     return files
 
 
-def _scan_dir(store: ArtifactStore, files: dict[str, str], d: Path) -> None:
+def layout_scan_dir(store: ArtifactStore, files: dict[str, str], d: Path) -> None:
+    """Lay stored files out as a scan directory ``d`` (links into the store)."""
     for name, digest in files.items():
         if not store.exists(digest):
             raise NotFoundError(f"artifact {digest} ({name}) is not in the store")
@@ -89,7 +111,7 @@ def export_scan_nde(scan_id: IdPath, services: ServicesDep, session: SessionDep)
     try:
         scan_dir = tmp / "scan"
         scan_dir.mkdir()
-        _scan_dir(services.store, files, scan_dir)
+        layout_scan_dir(services.store, files, scan_dir)
         out = export_nde(scan_dir, tmp / "scan.nde").path
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
