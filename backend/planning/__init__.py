@@ -34,6 +34,7 @@ from .geometry import segment_distance as segment_distance
 from .geometry import transform_local as transform_local
 from .motion import sample_trajectory as sample_trajectory
 from .motion import time_parameterize as time_parameterize
+from .plan import JOINT_RANGE_MARGIN_RAD as JOINT_RANGE_MARGIN_RAD
 from .plan import make_plan as make_plan
 from .plan import plan_checker as plan_checker
 from .plan_result import Plan as Plan

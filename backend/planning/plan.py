@@ -83,6 +83,26 @@ def plan_checker(
     )
 
 
+JOINT_RANGE_MARGIN_RAD = 0.17
+"""How far inside its range [rad] every joint of a planned scan configuration stays: the
+executor's protective stop fires 0.02 rad before a limit
+(``backend.control.SafetyLimits.joint_margin_rad``), and in contact the arm departs from
+the planned configurations as it turns onto the measured normal (up to ~0.14 rad on the
+wrists on the hull; the executor tolerates 0.15 rad before a transfer). A wrist planned
+at its ±2π limit otherwise stops the scan; the margin costs nothing there (the other wrap
+is in range)."""
+
+
+def inside_ranges(
+    robot: RobotDescription, margin_rad: float = JOINT_RANGE_MARGIN_RAD
+) -> RobotDescription:
+    """``robot`` with every joint range shrunk by ``margin_rad`` at both ends (what the
+    scan configurations are planned in)."""
+    return dataclasses.replace(
+        robot, q_min=robot.q_min + margin_rad, q_max=robot.q_max - margin_rad
+    )
+
+
 def make_plan(
     capture: Capture,
     roi: Roi,
@@ -224,7 +244,7 @@ def make_plan(
         standoff_m=standoff_m,
         seed=seed,
         accept_start=None if q_now is None else accept,
-        robot=robot,
+        robot=inside_ranges(robot),
     )
     t = lap("cspace", t)
     say(0.85, "approach")

@@ -20,10 +20,10 @@ import trimesh
 
 from backend.core.arrays import F64
 from backend.core.transforms import make_T, matrix_from_quat_wxyz, quat_wxyz_from_matrix
-from backend.robot import JOINT_NAMES, ToolCalibration
+from backend.robot import JOINT_NAMES, UR10E, ToolCalibration
 
 from .errors import PhysicsError
-from .surface import ContactPatch, HeightField, auto_patch, heightfield_from_mesh
+from .surface import ContactPatch, HeightField, auto_patch, heightfield_from_mesh, tcp_reach
 from .tiles import PARKED, TileGrid
 
 FrictionFn = Callable[[F64], F64]
@@ -38,6 +38,8 @@ _PROXY_BITS = (2, 0)
 _HFIELD_BITS = (0, 1)
 _TILE_BITS = (0, 2)
 _SOLID_BITS = (0, 3)
+#: Cap on the default contact patch's half extents [m] (a 4 mm grid of at most ~1000² cells).
+MAX_PATCH_HALF_SIZE_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -192,7 +194,13 @@ def compose_spec(
             **env_kw,
         )
     else:
-        hf = heightfield_from_mesh(mesh_base, patch or auto_patch(mesh_base))
+        if patch is None:
+            # the whole surface the tcp can reach: a plan may go wherever the arm reaches
+            origin, reach = tcp_reach(UR10E, tool)
+            patch = auto_patch(
+                mesh_base, reach_m=reach, max_half_size=MAX_PATCH_HALF_SIZE_M, origin_base=origin
+            )
+        hf = heightfield_from_mesh(mesh_base, patch)
         nrow, ncol = hf.heights.shape
         spec.add_hfield(
             name="part_hfield",

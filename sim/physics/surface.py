@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from backend.core.arrays import F64
 from backend.core.transforms import invert_T, make_T, transform_points
+from backend.robot import RobotDescription, ToolCalibration
 
 from ..world import raycasting_scene
 from .errors import PhysicsError
@@ -88,24 +89,41 @@ def _tangent_frame(center: F64, normal: F64) -> F64:
     return make_T(np.stack([x, y, n], axis=1), center)
 
 
+def tcp_reach(robot: RobotDescription, tool: ToolCalibration) -> tuple[F64, float]:
+    """A sphere (centre (3,) in the base frame [m], radius [m]) holding every tcp position
+    the arm can take: the shoulder point, and the arm's link lengths and offsets plus the
+    tool's flange-to-tcp distance (a bound, a few cm above the true reach)."""
+    links = float(np.abs(robot.a).sum() + np.abs(robot.d[1:]).sum())
+    tcp = float(np.linalg.norm(np.asarray(tool.T_flange_tcp)[:3, 3]))
+    return np.array([0.0, 0.0, float(robot.d[0])]), links + tcp
+
+
 def auto_patch(
-    mesh_base: trimesh.Trimesh, *, reach_m: float = 1.4, max_half_size: float = 0.75
+    mesh_base: trimesh.Trimesh,
+    *,
+    reach_m: float = 1.4,
+    max_half_size: float = 0.75,
+    origin_base: ArrayLike = (0.0, 0.0, 0.0),
 ) -> ContactPatch:
     """A patch over the part surface within the robot's reach.
 
     The normal is the area-weighted mean outward normal of the faces whose centres lie
-    within ``reach_m`` of the base origin; the extent covers their projection.
+    within ``reach_m`` of ``origin_base``; the extent covers their projection. A plan may
+    put the tcp anywhere the arm reaches, and where the patch does not reach the probe
+    meets no surface: give the tcp's whole reach (:func:`tcp_reach`) and a cap that does
+    not cut it.
 
     Args:
         mesh_base: True part surface in the base frame (outward face normals).
-        reach_m: Radius around the base origin that counts as reachable [m].
+        reach_m: Radius around ``origin_base`` that counts as reachable [m].
         max_half_size: Cap on each half extent [m].
+        origin_base: Centre (3,) of the reachable sphere in the base frame [m].
 
     Raises:
         PhysicsError: No part face lies within reach.
     """
     centres = mesh_base.triangles_center
-    near = np.linalg.norm(centres, axis=1) < reach_m
+    near = np.linalg.norm(centres - np.asarray(origin_base, dtype=np.float64), axis=1) < reach_m
     if not np.any(near):
         raise PhysicsError(
             f"no part surface within {reach_m} m of the robot base; give a ContactPatch"
