@@ -49,6 +49,7 @@ def plan_station_roi(
     *,
     distance_m: float = 1.0,
     center_px: tuple[float, float] | None = None,
+    look_at: Any = None,
     seed: int = 0,
     **plan_options: Any,
 ) -> PlannedRoi:
@@ -62,10 +63,11 @@ def plan_station_roi(
         size_m: Surface extent (width along image u, height along v) [m].
         distance_m: Camera stand-off of the capture [m].
         center_px: ROI centre (u, v) [px]; default the image centre.
+        look_at: Point (part frame) the capture looks at; default the station's own.
         seed: Capture noise seed.
         **plan_options: Passed to ``make_plan`` (spacing_m, step_m, …).
     """
-    sim_cap = capture_station(scene, station, distance=distance_m, seed=seed)
+    sim_cap = capture_station(scene, station, look_at=look_at, distance=distance_m, seed=seed)
     with tempfile.TemporaryDirectory() as tmp:
         write_capture(sim_cap, tmp)
         cap = load_capture(tmp)
