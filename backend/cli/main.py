@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from . import artifacts as artifacts_cli
+from . import csfa as csfa_cli
 from . import db as db_cli
 from . import export as export_cli
 from . import jobs as jobs_cli
@@ -42,6 +43,7 @@ serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)
 scan_cli.register(app)
+csfa_cli.register(app)
 regate_cli.register(app)
 report_cli.register(app)
 stitch_cli.register(app)
