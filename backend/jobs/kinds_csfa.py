@@ -3,8 +3,8 @@
 Params: scene (a built-in name), station, start_point (base frame [m]), spacing, kappa_max,
 voxel (default Eq. 3.11b), standoff, reference (the raster direction), seed. Progress is
 ``n points found, m open`` with the simulated time; ``robot.state`` events (as the scan job)
-at about 25 Hz of wall time and a ``csfa.point`` event per found point (position, normal:
-the fill growing). Result: the summary and the artifacts of docs/csfa-format.md
+at about 25 Hz of wall time and a ``csfa.point`` event per found point (its index, simulated
+time and the open list's length: the fill growing). Result: the summary and the artifacts of docs/csfa-format.md
 (``points.npz``, ``summary.json``, ``truth/part_base.ply``).
 """
 
@@ -81,9 +81,9 @@ def csfa_job(ctx: JobContext, params: CsfaParams) -> dict[str, Any]:
             ctx.publish(
                 "robot.state", {"t": s.t_s, "q": s.q.tolist(), "T_base_tcp": s.T_base_tcp.tolist()}
             )
-        if n > seen[0]:
-            seen[0] = n
-            ctx.publish("csfa.point", {"i": n - 1, "t": t_s, "n_open": n_open})
+        for i in range(seen[0], n):  # a call may bring more than one point
+            ctx.publish("csfa.point", {"i": i, "t": t_s, "n_open": n_open})
+        seen[0] = max(seen[0], n)
         # the total is unknown until the fill closes: the open list's share of the work
         ctx.report(
             0.05 + 0.85 * n / (n + n_open + 1),
@@ -95,6 +95,8 @@ def csfa_job(ctx: JobContext, params: CsfaParams) -> dict[str, Any]:
         res = run_in_cell(cell, params.start_point, config=cfg, on_progress=on_progress)
     except HullscanError as exc:
         raise _job_error(exc) from exc
+    for i in range(seen[0], len(res.p)):  # points the last progress call did not see
+        ctx.publish("csfa.point", {"i": i, "t": float(res.t[i]), "n_open": 0})
     ctx.report(0.92, stage="storing")
     with tempfile.TemporaryDirectory() as tmp:
         write_truth(cell, tmp)
