@@ -64,6 +64,7 @@ def report(
             raise typer.Exit(code=2)
         html = _session_page(api, token, session)
     else:
+        assert scan is not None  # exactly one of the two was given
         meta = ReportMeta(
             part_name=part, qr_payloads=tuple(qr or ()), operator=operator, procedure=procedure
         )

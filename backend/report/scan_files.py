@@ -92,12 +92,11 @@ def _probe(path: Path) -> dict[str, float]:
         return {}
     try:
         with np.load(path, allow_pickle=False) as z:
-            out = {"n_ascans": float(np.asarray(z["samples"]).shape[0])}
+            n_ascans, n_samples = np.asarray(z["samples"]).shape  # decompressed once
+            out = {"n_ascans": float(n_ascans), "n_samples": float(n_samples)}
             for key in ("frequency_hz", "sample_rate_hz"):
                 if key in z.files:
                     out[key] = float(np.asarray(z[key]))
-            if "samples" in z.files:
-                out["n_samples"] = float(np.asarray(z["samples"]).shape[1])
             if "T_base_tcp" in z.files and "segment" in z.files:
                 p = np.asarray(z["T_base_tcp"])[:, :3, 3]
                 seg = np.asarray(z["segment"])
@@ -119,8 +118,11 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def read_scan_files(directory: str | Path) -> ScanFiles:
+def read_scan_files(directory: str | Path, digests: dict[str, str] | None = None) -> ScanFiles:
     """Read a scan directory for a report.
+
+    ``digests`` (file name → SHA-256, e.g. the artifact store's names of the files) saves
+    hashing the files it names; the others are hashed here.
 
     Raises:
         ReportError: ``directory`` is not a directory, has no summary.json, or holds a
@@ -146,5 +148,6 @@ def read_scan_files(directory: str | Path) -> ScanFiles:
     twin = d / "twin.ply"
     out.twin_ply = twin if twin.is_file() else None
     for f in sorted(p for p in d.iterdir() if p.is_file()):
-        out.digests.append((f.name, f.stat().st_size, _sha256(f)))
+        known = (digests or {}).get(f.name)
+        out.digests.append((f.name, f.stat().st_size, known or _sha256(f)))
     return out

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -377,15 +378,20 @@ def scan_sections(files: ScanFiles, meta: ReportMeta) -> list[Section]:
 
 
 def scan_report(
-    scan_dir: Any, meta: ReportMeta | None = None, *, now: datetime | None = None
+    scan_dir: str | Path,
+    meta: ReportMeta | None = None,
+    *,
+    digests: dict[str, str] | None = None,
+    now: datetime | None = None,
 ) -> str:
-    """The report of a scan directory as one self-contained HTML page.
+    """The report of a scan directory as one self-contained HTML page (``digests``: the
+    SHA-256 of files already known, e.g. from the artifact store, not hashed again).
 
     Raises:
         ReportError: ``scan_dir`` is not a readable scan directory.
     """
     meta = meta or ReportMeta()
-    files = read_scan_files(scan_dir)
+    files = read_scan_files(scan_dir, digests)
     if not files.maps and files.indications is None:
         raise ReportError(
             f"{scan_dir} holds no maps (cscan_*.npz, friction.npz): nothing to report"

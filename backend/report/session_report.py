@@ -25,6 +25,8 @@ class StationScan:
     station: str
     scan_dir: Path | None
     scan_id: str | None = None
+    digests: dict[str, str] | None = None
+    """SHA-256 of the directory's files where already known (the artifact store's names)."""
 
 
 def _identification(
@@ -150,7 +152,7 @@ def _station_sections(st: StationScan) -> list[Section]:
                 '<p class="warn">No completed scan.</p>',
             )
         ]
-    files = read_scan_files(st.scan_dir)
+    files = read_scan_files(st.scan_dir, st.digests)
     out = []
     for s in (coverage(files), maps(files), indications(files), traceability(files)):
         out.append(

@@ -12,15 +12,13 @@ import numpy as np
 import pytest
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.jobs import InvalidJobParamsError, JobContext, lifecycle, submit
-from backend.jobs.kinds import load_kinds
+from backend.jobs import InvalidJobParamsError
 from backend.jobs.kinds_csfa import CsfaParams, csfa_job
 from backend.storage import ArtifactStore
 
-from .support import fast_settings
+from .test_stitch_job import _context
 
 pytestmark = pytest.mark.slow
-load_kinds()  # the context's job row is a selftest kind
 
 
 class _Events:
@@ -31,29 +29,12 @@ class _Events:
         self.seen.append(event)
 
 
-def _context(
-    factory: sessionmaker[Session], store: ArtifactStore, tmp: Path, events: _Events
-) -> JobContext:
-    with factory() as session:
-        job_id = submit(session, kind="selftest.sleep", params={}, max_attempts=1).id
-    assert lifecycle.claim(factory, job_id=job_id, worker_id="w") is not None
-    return JobContext(
-        job_id=job_id,
-        attempt=1,
-        settings=fast_settings(tmp, "sqlite://"),
-        session_factory=factory,
-        store=store,
-        events=events,
-        timeout_s=600.0,
-    )
-
-
 def test_a_bowl_is_discovered_and_its_points_stored(
     factory: sessionmaker[Session], tmp_path: Path
 ) -> None:
     store = ArtifactStore(tmp_path / "artifacts")
     events = _Events()
-    ctx = _context(factory, store, tmp_path, events)
+    ctx = _context(factory, store, tmp_path, events=events, timeout_s=600.0)
     params = CsfaParams(scene="bowl", start_point=(0.75, 0.0, 0.05), spacing=0.08, kappa_max=3.0)
     out = csfa_job(ctx, params)
     s = out["summary"]
@@ -71,6 +52,6 @@ def test_a_bowl_is_discovered_and_its_points_stored(
 def test_a_start_off_the_part_is_refused_as_bad_params(
     factory: sessionmaker[Session], tmp_path: Path
 ) -> None:
-    ctx = _context(factory, ArtifactStore(tmp_path / "artifacts"), tmp_path, _Events())
+    ctx = _context(factory, ArtifactStore(tmp_path / "artifacts"), tmp_path, timeout_s=600.0)
     with pytest.raises(InvalidJobParamsError, match="off the part"):
         csfa_job(ctx, CsfaParams(scene="aerofoil", start_point=(0.8, 0.0, 0.40)))

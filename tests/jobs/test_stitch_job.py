@@ -50,7 +50,14 @@ class _Sink:
         pass
 
 
-def _context(factory: sessionmaker[Session], store: ArtifactStore, tmp: Path) -> JobContext:
+def _context(
+    factory: sessionmaker[Session],
+    store: ArtifactStore,
+    tmp: Path,
+    *,
+    events: Any = None,
+    timeout_s: float = 60.0,
+) -> JobContext:
     with factory() as session:
         job = submit(session, kind="selftest.sleep", params={}, max_attempts=1)
         job_id = job.id
@@ -61,8 +68,8 @@ def _context(factory: sessionmaker[Session], store: ArtifactStore, tmp: Path) ->
         settings=fast_settings(tmp, "sqlite://"),
         session_factory=factory,
         store=store,
-        events=_Sink(),
-        timeout_s=60.0,
+        events=events or _Sink(),
+        timeout_s=timeout_s,
     )
 
 

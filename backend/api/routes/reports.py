@@ -50,14 +50,17 @@ def _part_meta(part: Part | None) -> dict[str, Any]:
     }
 
 
-def _scan_dir(session: Session, store: ArtifactStore, scan_id: str, d: Path) -> Path:
-    """The scan's stored files as a directory ``d``; NotFoundError without a summary."""
+def _scan_dir(
+    session: Session, store: ArtifactStore, scan_id: str, d: Path
+) -> tuple[Path, dict[str, str]]:
+    """The scan's stored files as a directory ``d`` and their digests (name → sha256);
+    NotFoundError without a summary."""
     files = scan_artifacts(session, scan_id)
     if "summary.json" not in files:
         raise NotFoundError(f"scan {scan_id} has no stored results to report", field="scan_id")
     d.mkdir(parents=True)
     layout_scan_dir(store, files, d)
-    return d
+    return d, files
 
 
 @router.get(
@@ -86,7 +89,8 @@ def scan_report_page(scan_id: IdPath, services: ServicesDep, session: SessionDep
     )
     tmp = Path(tempfile.mkdtemp(prefix="report-"))
     try:
-        html = scan_report(_scan_dir(session, services.store, scan_id, tmp / "scan"), meta)
+        d, digests = _scan_dir(session, services.store, scan_id, tmp / "scan")
+        html = scan_report(d, meta, digests=digests)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return HTMLResponse(html, headers=HEADERS)
@@ -121,11 +125,12 @@ def session_report_page(
         entries = []
         for st in stations:
             scan_id = newest.get(st.id)
-            d = None
+            entry = StationScan(str(st.index), None, scan_id)
             if scan_id is not None:
                 with contextlib.suppress(NotFoundError):  # a scan row without stored files
-                    d = _scan_dir(session, services.store, scan_id, tmp / st.id)
-            entries.append(StationScan(str(st.index), d, scan_id))
+                    d, digests = _scan_dir(session, services.store, scan_id, tmp / st.id)
+                    entry = StationScan(str(st.index), d, scan_id, digests)
+            entries.append(entry)
         stitch = None
         if stitch_row is not None:
             try:
