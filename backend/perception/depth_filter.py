@@ -11,7 +11,8 @@ millimetre. Pixels without depth stay without and take no part.
 **Gaps**: a D415 loses depth where a glossy surface reflects its projector back (glare) and at
 random on specular and dark paint; the colour image still shows the surface there. A
 through-hole (a port hole) or the background shows something else in colour. A gap of
-the depth image (an 8-connected component of pixels without depth) is filled when
+the depth image in ``mask`` (an 8-connected component of the mask's pixels without depth,
+so a gap is cut where it leaves the mask) is filled when
 
 - the valid pixels of its ring (``RING_PX`` wide) are at least ``MIN_RING_VALID`` of the
   ring and number ≥ 20,
@@ -22,7 +23,9 @@ the depth image (an 8-connected component of pixels without depth) is filled whe
   no residual beyond ``FIT_MAX_M``.
 
 The gap then takes the fitted depth. Only pixels of ``mask`` (the operator's region) are
-changed; the fill is an interpolation the plan reports (``depth_filled_px``).
+changed; the fill is an interpolation the plan reports (``depth_filled_px``). A gap brighter
+than its ring (a through-hole onto a lit floor, or glare) is refused by the colour rule:
+telling glare from a hole by colour alone is not safe.
 """
 
 from __future__ import annotations
@@ -106,9 +109,12 @@ def fill_surface_gaps(depth_m: F32, rgb: NDArray[np.uint8], mask: Bool) -> Fille
     valid = D > 0
     out = D.copy()
     filled = np.zeros(D.shape, dtype=bool)
-    gaps = (~valid).astype(np.uint8)
+    # Gaps are cut at the mask's border: a glare spot in the region that runs out of it
+    # into the part's edge dropouts and the background beyond is judged on its own.
+    inside = np.asarray(mask, dtype=bool)
+    gaps = (~valid & inside).astype(np.uint8)
     _, lab, stats, _ = cv2.connectedComponentsWithStats(gaps, connectivity=8)
-    touched = np.unique(lab[mask & ~valid])
+    touched = np.unique(lab[inside & ~valid])
     touched = touched[touched > 0]
     H, W = D.shape
     colour = rgb[..., :3].astype(np.float64)

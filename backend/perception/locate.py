@@ -1,7 +1,8 @@
 """Locate the part in a capture (SPEC §5.1, thesis ch. 4.1.2).
 
 * Large part (bigger than the view): DBSCAN on the cloud; the cluster closest to
-  the camera is the part, outliers (reflections, stray pixels) fall out.
+  the camera is the part (a slender one — a rail or a post in front — passed over),
+  outliers (reflections, stray pixels) fall out.
 * Small part (smaller than the view): SSIM between a calibration image of the empty
   cell and the image with the part → binary map of dissimilar pixels → contours →
   filled regions → back-project → DBSCAN → the largest or the closest cluster.
@@ -210,16 +211,44 @@ def _choose(
         )
     if pick == "largest":
         return int(candidates[np.argmax(sizes[candidates])])
+    members = [np.flatnonzero(labels == k) for k in candidates]
+    # A bar, a post or a rail in front of the part is not the part while a cluster at
+    # least twice as broad is there to take instead.
+    breadth = np.array([_breadth(cloud, idx) for idx in members])
+    keep = (breadth >= SLENDER_M) | (breadth >= 0.5 * breadth.max())
+    candidates = candidates[keep]
+    members = [m for m, k in zip(members, keep, strict=True) if k]
     # Closest: a low percentile of the range, robust to a few stray points.
     c, (X, Y, Z) = cloud.camera_center, cloud.xyz
     near = []
-    for k in candidates:
-        idx = np.flatnonzero(labels == k)
+    for idx in members:
         d2 = np.square(np.take(X, idx) - c[0])
         d2 += np.square(np.take(Y, idx) - c[1])
         d2 += np.square(np.take(Z, idx) - c[2])
         near.append(float(np.percentile(np.sqrt(d2), 5.0)))
     return int(candidates[int(np.argmin(near))])
+
+
+SLENDER_M = 0.2
+"""A cluster whose breadth (:func:`_breadth`) is below this is slender [m]: a rail, a
+post or a bar seen across the view rather than a part to scan — passed over when
+another cluster is at least twice as broad."""
+
+_BREADTH_SAMPLE = 20_000
+"""Points of a cluster its breadth is estimated from (an even subsample)."""
+
+
+def _breadth(cloud: PixelCloud, idx: NDArray[np.intp]) -> float:
+    """Extent [m] of the points ``idx`` of ``cloud`` across their longest direction: the
+    2nd-98th percentile range along the second principal axis."""
+    step = max(1, idx.size // _BREADTH_SAMPLE)
+    P = np.stack([np.take(c, idx[::step]) for c in cloud.xyz], axis=1)
+    if P.shape[0] < 3:
+        return 0.0
+    P = P - P.mean(axis=0)
+    _, vecs = np.linalg.eigh(P.T @ P)
+    lo, hi = np.percentile(P @ vecs[:, 1], [2.0, 98.0])
+    return float(hi - lo)
 
 
 def _result(
@@ -245,6 +274,9 @@ def locate_large(
     region: NDArray[np.bool_] | None = None,
 ) -> LocateResult:
     """The part as the DBSCAN cluster closest to the camera (part larger than the view).
+
+    Slender clusters (breadth below :data:`SLENDER_M`: a rail, a post, a bar) are passed
+    over while one at least twice as broad is big enough.
 
     Given the operator's region and a closest cluster with no point in it (a post or a
     support in front, beside the region drawn on the part): the closest of the clusters

@@ -7,7 +7,7 @@ import pytest
 
 from backend.perception.cloud import backproject
 from backend.perception.errors import LocateError
-from backend.perception.locate import locate_large, locate_small
+from backend.perception.locate import SLENDER_M, locate_large, locate_small
 from tests.perception.synthetic import HullScene, render
 
 
@@ -28,23 +28,52 @@ def test_large_part_is_the_closest_cluster() -> None:
 
 
 def test_with_a_region_the_part_is_the_cluster_most_inside_it() -> None:
-    """A post nearer the camera than the part is the closest cluster; a region drawn on
+    """A panel nearer the camera than the part is the closest cluster; a region drawn on
     the part beside it selects the part."""
     s = HullScene()
     c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
     depth = c.depth_m.copy()
-    depth[:, 20:120] = 0.55  # a large post in front of the part, at the left
+    depth[:, 20:260] = 0.55  # a panel in front of the part, at the left: 0.26 m wide
     part = c.part_hit.copy()
-    part[:, :120] = False  # the post cuts off the strip left of it: another cluster
+    part[:, :260] = False  # the panel cuts off the strip left of it: another cluster
     cloud = backproject(depth, c.K, c.T_base_camera)
-    post = np.zeros(depth.shape, dtype=bool)
-    post[:, 20:120] = True
-    assert (locate_large(cloud).image_mask & post).sum() > 0.9 * post.sum()  # the closest
+    panel = np.zeros(depth.shape, dtype=bool)
+    panel[:, 20:260] = True
+    assert (locate_large(cloud).image_mask & panel).sum() > 0.9 * panel.sum()  # the closest
     region = np.zeros(depth.shape, dtype=bool)
-    region[60:300, 150:600] = True  # on the part, beside the post
+    region[60:300, 290:600] = True  # on the part, beside the panel
     res = locate_large(cloud, region=region)
     truth = cloud.in_mask(part)
     assert (res.mask & truth).sum() / (res.mask | truth).sum() > 0.97
+
+
+@pytest.mark.parametrize("width_px", [30, 80, 250])
+def test_a_rail_or_post_in_front_is_not_the_part(width_px: int) -> None:
+    """A rail across the whole view (or a post up it) nearer than the part cuts the part
+    in two and is the closest cluster: the part is one of the two halves, with or without
+    a region over everything (the halves are 0.16-0.33 m broad, the bars 0.03-0.07 m). A
+    bar 250 px (0.22 m at 0.45 m) across is broad."""
+    s = HullScene()
+    c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
+    for axis in (0, 1):
+        depth = c.depth_m.copy()
+        bar = np.zeros(depth.shape, dtype=bool)
+        lo = (depth.shape[axis] - width_px) // 2
+        if axis == 0:
+            bar[lo : lo + width_px, :] = True
+        else:
+            bar[:, lo : lo + width_px] = True
+        depth[bar] = 0.45
+        cloud = backproject(depth, c.K, c.T_base_camera)
+        everything = np.ones(depth.shape, dtype=bool)
+        for region in (None, everything):
+            res = locate_large(cloud, region=region)
+            on_bar = (res.image_mask & bar).sum()
+            if width_px * 0.45 / c.K[0, 0] < 0.9 * SLENDER_M:
+                assert on_bar == 0
+                assert res.image_mask.sum() > 0.3 * (~bar).sum()  # a half of the part
+            else:
+                assert on_bar > 0.9 * bar.sum()  # a panel in front is the closest cluster
 
 
 def test_small_part_by_ssim() -> None:
