@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from . import artifacts as artifacts_cli
+from . import capture as capture_cli
 from . import csfa as csfa_cli
 from . import db as db_cli
 from . import export as export_cli
@@ -47,6 +48,7 @@ csfa_cli.register(app)
 regate_cli.register(app)
 report_cli.register(app)
 stitch_cli.register(app)
+capture_cli.register(app)
 
 
 def _add_sim() -> None:

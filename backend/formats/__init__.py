@@ -2,7 +2,9 @@
 
 ``plan.json`` (:class:`PlanDocument`, version 2, and :class:`WaypointPlanDocument`,
 version 1), ``roi.json`` (:class:`RoiDocument`), a capture's ``camera.json``
-(:class:`CameraDocument`) and ``stitch.json`` (:class:`StitchDocument`). Every writer and reader goes through these models; they import
+(:class:`CameraDocument`) and ``stitch.json`` (:class:`StitchDocument`); ROS 2 ``.db3``
+recordings of a RealSense camera are read and imported as captures (:func:`read_recording`,
+:func:`import_recording`). Every writer and reader goes through these models; they import
 no algorithm. ``python -m backend.formats`` writes their JSON Schemas into ``docs/schemas/``.
 """
 
@@ -16,6 +18,15 @@ from .plan import ApproachPathV1Doc as ApproachPathV1Doc
 from .plan import PlanDocument as PlanDocument
 from .plan import WaypointPlanDocument as WaypointPlanDocument
 from .plan import is_plan_v2 as is_plan_v2
+from .recording import DEFAULT_TOPICS as DEFAULT_TOPICS
+from .recording import RecordedFrame as RecordedFrame
+from .recording import RecordingError as RecordingError
+from .recording import RecordingTopics as RecordingTopics
+from .recording import read_recording as read_recording
+from .recording_import import RobotPose as RobotPose
+from .recording_import import import_recording as import_recording
+from .recording_import import parse_robot_pose as parse_robot_pose
+from .recording_import import write_rgbd_capture as write_rgbd_capture
 from .roi import RoiDocument as RoiDocument
 from .schemas import SCHEMAS as SCHEMAS
 from .schemas import write_schemas as write_schemas
