@@ -19,7 +19,7 @@ plus Gaussian noise.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Literal
 
@@ -29,7 +29,10 @@ from numpy.typing import NDArray
 from backend.core.arrays import F64
 from backend.core.transforms import look_at, make_T
 from backend.hardware import CameraIntrinsics, RGBDFrame
+from backend.robot import ToolCalibration
 
+from .errors import SimError
+from .scene import Scene
 from .world import World, affine
 
 
@@ -264,6 +267,112 @@ def spec_from_scene(world: World) -> D415Spec:
     return D415Spec(subpixel=c.subpixel, noise_model=c.noise_model, radial_sigma=c.radial_sigma)
 
 
+def perturbed_mount(
+    T_flange_frame: F64, rng: np.random.Generator, *, mount_m: float, mount_rad: float
+) -> F64:
+    """A true mount (4, 4) off a nominal one by ``mount_m`` [m] in a random direction and
+    ``mount_rad`` [rad] about a random axis (the offset applied in the mount's own frame)."""
+    from backend.core.transforms import so3_exp
+
+    t, w = rng.normal(size=3), rng.normal(size=3)
+    offset = make_T(so3_exp(w / np.linalg.norm(w) * mount_rad), t / np.linalg.norm(t) * mount_m)
+    return np.asarray(T_flange_frame, dtype=np.float64) @ offset
+
+
+def true_camera_tool(
+    tool: ToolCalibration,
+    rng: np.random.Generator,
+    *,
+    mount_m: float = 0.003,
+    mount_rad: float = float(np.radians(0.7)),
+) -> ToolCalibration:
+    """The tool with its camera where it really is: the nominal mount perturbed by
+    :func:`perturbed_mount` (defaults: 3 mm and 0.7°, a bracket bolted on without a jig).
+
+    Give the result to :class:`SimCamera` (its ``T_flange_camera``) while the backend keeps
+    the nominal calibration; the hand-eye calibration should then recover this mount.
+    """
+    T = perturbed_mount(tool.T_flange_camera, rng, mount_m=mount_m, mount_rad=mount_rad)
+    T.flags.writeable = False
+    return replace(tool, T_flange_camera=T)
+
+
+def board_scene(
+    scene: Scene,
+    centre_part: F64,
+    *,
+    grid: tuple[int, int] = (3, 2),
+    pitch_m: float = 0.1,
+    size_m: float = 0.08,
+) -> Scene:
+    """The scene with its codes replaced by a calibration board: a ``grid`` of QR codes
+    ``cal:ij`` of side ``size_m`` [m], ``pitch_m`` [m] apart, centred at ``centre_part``
+    (3,) on the part's surface (part frame; a flat part such as ``cfrp_plate``)."""
+    from .scene import MarkerModel
+
+    c = np.asarray(centre_part, dtype=np.float64)
+    nx, ny = grid
+    markers = [
+        MarkerModel(
+            payload=f"cal:{i}{j}",
+            at=(
+                float(c[0] + pitch_m * (i - 0.5 * (nx - 1))),
+                float(c[1] + pitch_m * (j - 0.5 * (ny - 1))),
+                float(c[2]),
+            ),
+            size=size_m,
+        )
+        for i in range(nx)
+        for j in range(ny)
+    ]
+    return scene.model_copy(update={"markers": markers})
+
+
+def board_view_poses(
+    world: World,
+    station: int,
+    T_flange_camera: F64,
+    centre_part: F64,
+    rng: np.random.Generator,
+    *,
+    count: int = 8,
+    tilt_deg: tuple[float, float] = (8.0, 28.0),
+    distance_m: tuple[float, float] = (0.42, 0.55),
+    roll_deg: float = 40.0,
+) -> F64:
+    """Flange poses (count, 4, 4), ``fk`` of their IK solution, that aim the camera (on the
+    mount ``T_flange_camera`` the robot knows) at a board centred at ``centre_part``.
+
+    Each view looks at the centre (±2 cm) from ``distance_m``, tilted from the part's
+    normal by ``tilt_deg`` toward a random azimuth and rolled by up to ±``roll_deg``;
+    unreachable views are drawn again.
+    """
+    from backend.core.transforms import invert_T
+    from backend.robot import fk, ik_flange
+
+    T_base_part = world.T_base_cell(station) @ world.T_cell_part
+    R_bp = T_base_part[:3, :3]
+    centre = R_bp @ np.asarray(centre_part, dtype=np.float64) + T_base_part[:3, 3]
+    out: list[F64] = []
+    for _ in range(200 * count):
+        if len(out) == count:
+            break
+        tilt = np.radians(rng.uniform(*tilt_deg))
+        az = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)])
+        eye = centre + rng.uniform(*distance_m) * (R_bp @ d)
+        roll = np.radians(rng.uniform(-roll_deg, roll_deg))
+        up = R_bp @ np.array([np.cos(roll), np.sin(roll), 0.0])
+        T_bc = look_at(eye, centre + rng.normal(0, 0.02, 3), up)
+        ik = ik_flange(T_bc @ invert_T(T_flange_camera))
+        valid = np.flatnonzero(ik.valid[0])
+        if len(valid):
+            out.append(fk(ik.q[0, valid[0]])[0])
+    if len(out) < count:
+        raise SimError(f"only {len(out)} of {count} board views are reachable", field="board")
+    return np.stack(out)
+
+
 def camera_pose_looking_at(
     target_base: F64, normal_base: F64, distance_m: float, *, up_base: F64 | None = None
 ) -> F64:
@@ -276,8 +385,12 @@ def camera_pose_looking_at(
 __all__ = [
     "D415Spec",
     "SimCamera",
+    "board_scene",
+    "board_view_poses",
     "camera_pose_looking_at",
     "capture_frame",
+    "perturbed_mount",
     "render_rgbd",
     "spec_from_scene",
+    "true_camera_tool",
 ]

@@ -14,15 +14,17 @@ cast on a reused :class:`sim.world.RayBatch`.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Literal
 
 import numpy as np
 
 from backend.core.arrays import F64
-from backend.core.transforms import invert_T
+from backend.core.transforms import invert_T, make_T, so3_exp
 from backend.hardware import LaserReading
-from backend.robot import ToolCalibration
+from backend.robot import ToolCalibration, fk, ik_flange
 
+from .errors import SimError
 from .world import World
 
 NOISE_BLOCK = 512
@@ -87,6 +89,151 @@ def cast_lasers(
     )
 
 
+def true_laser_tool(
+    tool: ToolCalibration,
+    rng: np.random.Generator,
+    *,
+    mount_m: float = 0.002,
+    mount_rad: float = float(np.radians(0.7)),
+    tcp_m: float = 0.002,
+) -> ToolCalibration:
+    """The tool with its lasers and tcp where they really are.
+
+    Each laser frame is the nominal one moved by ``mount_m`` [m] in a random direction and
+    turned by ``mount_rad`` [rad] about a random axis (:func:`sim.camera.perturbed_mount`);
+    the tcp moves along its axis by ±``tcp_m`` [m] (a probe a little longer or shorter
+    than drawn; a flat face on a plane cannot show a lateral offset, so none is drawn). Give the result to
+    :class:`SimLaserArray` / :func:`cast_lasers` while the backend keeps the nominal
+    calibration; the laser calibration should then recover these mounts.
+    """
+    from .camera import perturbed_mount
+
+    lasers = np.stack(
+        [perturbed_mount(T, rng, mount_m=mount_m, mount_rad=mount_rad) for T in tool.T_flange_laser]
+    )
+    tcp = np.array(tool.T_flange_tcp, dtype=np.float64)
+    tcp[:3, 3] += rng.choice([-1.0, 1.0]) * tcp_m * tcp[:3, 2]
+    lasers.flags.writeable = False
+    tcp.flags.writeable = False
+    return replace(tool, T_flange_laser=lasers, T_flange_tcp=tcp)
+
+
+def surface_point(world: World, station: int, p_part: F64) -> tuple[F64, F64]:
+    """Point (3,) and unit outward normal (3,) of the part's surface in the station's base
+    frame, found by a ray cast down the part's z axis onto ``p_part`` (3,) [m]."""
+    T_cell_part = world.T_cell_part
+    above = np.asarray(p_part, dtype=np.float64) + np.array([0.0, 0.0, 0.5])
+    o = T_cell_part[:3, :3] @ above + T_cell_part[:3, 3]
+    d = -T_cell_part[:3, 2]
+    hits = world.cast(o[None], d[None])
+    if not np.isfinite(hits.t[0]):
+        raise SimError(f"no part surface under {list(p_part)} (part frame)", field="plane")
+    n = hits.normal_cell[0] * (-1.0 if hits.normal_cell[0] @ d > 0 else 1.0)
+    T = world.T_base_cell(station)
+    return T[:3, :3] @ (o + d * hits.t[0]) + T[:3, 3], T[:3, :3] @ n
+
+
+def _down(n_base: F64, yaw: float) -> F64:
+    """Flange rotation (3, 3) with the tool axis into the plane, turned by ``yaw`` about it."""
+    z = -np.asarray(n_base, dtype=np.float64)
+    x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z], axis=1)
+    return np.asarray(R @ so3_exp([0.0, 0.0, yaw]), dtype=np.float64)
+
+
+def _reachable(T_base_flange: F64) -> F64 | None:
+    """``fk(q)`` (4, 4) of the first IK solution of a flange pose, None if unreachable."""
+    ik = ik_flange(T_base_flange)
+    valid = np.flatnonzero(ik.valid[0])
+    return None if len(valid) == 0 else np.asarray(fk(ik.q[0, valid[0]])[0])
+
+
+def laser_plane_poses(
+    tool: ToolCalibration,
+    p_base: F64,
+    n_base: F64,
+    rng: np.random.Generator,
+    *,
+    per_laser: int = 60,
+    tilt_deg: tuple[float, float] = (25.0, 45.0),
+    lateral_m: float = 0.15,
+    clearance_m: float = 0.004,
+) -> F64:
+    """Flange poses (N, 4, 4) that show the lasers a plane for :func:`calibrate_lasers`.
+
+    For each beam in turn: the tool axis into the plane, turned about it at random, tilted
+    by ``tilt_deg`` about a random axis, and moved so that the beam (on the *nominal*
+    calibration, the only one the robot knows) reads near one end of its window (30–60 % of the tolerance from the centre, alternately; the true mount may be a few mm off), the probe
+    face's corners at least ``clearance_m`` off the plane; poses the arm cannot reach are
+    drawn again. The poses are ``fk`` of their IK solution.
+    """
+    n = np.asarray(n_base, dtype=np.float64)
+    T_l = np.asarray(tool.T_flange_laser)
+    hx, hy = 0.5 * np.asarray(tool.probe_face_size)
+    face = np.array([[sx * hx, sy * hy, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
+    corners = face @ np.asarray(tool.T_flange_tcp).T
+    out: list[F64] = []
+    for i in range(len(T_l)):
+        got = draws = 0
+        while got < per_laser:
+            draws += 1
+            if draws > 100 * per_laser:
+                raise SimError(
+                    f"no pose shows laser {i} the plane with {clearance_m * 1e3:g} mm "
+                    f"clearance at {tilt_deg} deg tilt within reach",
+                    field="tilt_deg",
+                )
+            axis = np.cross(n, rng.normal(size=3))
+            tilt = np.radians(rng.uniform(*tilt_deg))
+            R = so3_exp(axis / np.linalg.norm(axis) * tilt) @ _down(n, rng.uniform(-np.pi, np.pi))
+            o, d = R @ T_l[i, :3, 3], R @ T_l[i, :3, 2]
+            # the ends of the window: the longest lever along the beam for its direction
+            r = tool.laser_range + (-1) ** got * rng.uniform(0.3, 0.6) * tool.laser_range_tolerance
+            lateral = np.cross(n, rng.normal(size=3))
+            lateral *= rng.uniform(0, lateral_m) / np.linalg.norm(lateral)
+            # flange t = p + lateral + s·n with n·(o + d·r + t − p) = 0
+            s = -float(n @ (o + d * r))
+            t = np.asarray(p_base) + lateral + s * n
+            if ((corners[:, :3] @ R.T + t - p_base) @ n).min() < clearance_m:
+                continue
+            T = _reachable(make_T(R, t))
+            if T is not None:
+                out.append(T)
+                got += 1
+    return np.stack(out)
+
+
+def flush_contact_poses(
+    tool: ToolCalibration,
+    p_base: F64,
+    n_base: F64,
+    rng: np.random.Generator,
+    *,
+    count: int = 6,
+    lateral_m: float = 0.05,
+    compression_sd_m: float = 2e-5,
+) -> F64:
+    """Flange poses (count, 4, 4) with the probe face flat on the plane at the nominal force.
+
+    What the force controller settles to: the face flush (tool axis along −n), turned about
+    the axis at random, its ``tool`` (true) tcp on the plane within the spring's
+    compression scatter ``compression_sd_m`` [m] (±0.2 N at 10 kN/m).
+    """
+    n = np.asarray(n_base, dtype=np.float64)
+    p_tcp = np.asarray(tool.T_flange_tcp)[:3, 3]
+    out: list[F64] = []
+    while len(out) < count:
+        R = _down(n, rng.uniform(-np.pi, np.pi))
+        lateral = np.cross(n, rng.normal(size=3))
+        lateral *= rng.uniform(0, lateral_m) / np.linalg.norm(lateral)
+        q = np.asarray(p_base) + lateral + rng.normal(0.0, compression_sd_m) * n
+        T = _reachable(make_T(R, q - R @ p_tcp))
+        if T is not None:
+            out.append(T)
+    return np.stack(out)
+
+
 class SimLaserArray:
     """The tool's lasers on a live pose (implements :class:`backend.hardware.LaserArray`).
 
@@ -101,6 +248,10 @@ class SimLaserArray:
         rng: Noise source.
         frame: Which tool frame ``pose`` returns: ``"flange"`` (``T_base_flange``) or
             ``"tcp"`` (``T_base_tcp``, e.g. ``SimRobot.pose_fn("tcp")``).
+        nominal: The calibration the backend holds, where ``tool`` is the true one
+            (:func:`true_laser_tool`): the beams are cast from ``tool``'s mounts but the
+            reading's ``points_tcp`` are placed with ``nominal``'s, as a real cell's
+            software does. With ``frame="tcp"`` the pose is ``tool``'s (true) tcp.
     """
 
     def __init__(
@@ -112,6 +263,7 @@ class SimLaserArray:
         rng: np.random.Generator,
         *,
         frame: Literal["flange", "tcp"] = "flange",
+        nominal: ToolCalibration | None = None,
     ) -> None:
         self.world = world
         self.station = station
@@ -122,6 +274,8 @@ class SimLaserArray:
         T_pose_laser = T_flange_laser if frame == "flange" else T_tcp_laser
         self._o_pose = np.ascontiguousarray(T_pose_laser[:, :3, 3])
         self._z_pose = np.ascontiguousarray(T_pose_laser[:, :3, 2])
+        if nominal is not None:
+            T_tcp_laser = invert_T(nominal.T_flange_tcp)[None] @ np.asarray(nominal.T_flange_laser)
         self._o_tcp = np.ascontiguousarray(T_tcp_laser[:, :3, 3])
         self._z_tcp = np.ascontiguousarray(T_tcp_laser[:, :3, 2])
         self._T_cell_base = world.T_cell_base[station]
@@ -147,4 +301,13 @@ class SimLaserArray:
         )
 
 
-__all__ = ["NOISE_BLOCK", "SimLaserArray", "cast_lasers", "laser_reading"]
+__all__ = [
+    "NOISE_BLOCK",
+    "SimLaserArray",
+    "cast_lasers",
+    "flush_contact_poses",
+    "laser_plane_poses",
+    "laser_reading",
+    "surface_point",
+    "true_laser_tool",
+]

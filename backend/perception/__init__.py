@@ -1,4 +1,5 @@
-"""Perception: load RGB-D captures, build point clouds, locate the part, select the region."""
+"""Perception: load RGB-D captures, build point clouds, locate the part, select the region;
+the camera's hand-eye and the lasers' calibration."""
 
 from .capture import Capture as Capture
 from .capture import CaptureError as CaptureError
@@ -17,6 +18,19 @@ from .depth_filter import smooth_depth as smooth_depth
 from .errors import LocateError as LocateError
 from .errors import PerceptionError as PerceptionError
 from .errors import RoiError as RoiError
+from .handeye import CalibrationError as CalibrationError
+from .handeye import HandEyeResult as HandEyeResult
+from .handeye import HandEyeView as HandEyeView
+from .handeye import TargetPose as TargetPose
+from .handeye import calibrate_hand_eye as calibrate_hand_eye
+from .handeye import solve_hand_eye as solve_hand_eye
+from .handeye import target_pose as target_pose
+from .handeye import write_tool_calibration as write_tool_calibration
+from .laser_calibration import LaserCalibration as LaserCalibration
+from .laser_calibration import LaserPlaneView as LaserPlaneView
+from .laser_calibration import TcpCalibration as TcpCalibration
+from .laser_calibration import calibrate_lasers as calibrate_lasers
+from .laser_calibration import calibrate_tcp as calibrate_tcp
 from .locate import LocateResult as LocateResult
 from .locate import cluster_points as cluster_points
 from .locate import locate_large as locate_large
