@@ -13,6 +13,10 @@ physics cell of :mod:`sim.physics` (probe–part contact is MuJoCo contact):
   pose with a couplant film computed from the *actual* probe pose, contact force and the
   true surface (:mod:`sim.couplant`).
 * ``contact``: the ground-truth probe contact (:class:`sim.scan_truth.ContactTruth`).
+* ``tapper``: with ``tool="tap_tester"``, :class:`sim.ndt.SimTapTester` on the live tcp
+  pose, tapping the true part's structure (:meth:`sim.parts.part.Part.structure_at`) under
+  its face; the arm then carries the tap-tester tool (its sprung 12 mm tapper tip is the
+  MuJoCo contact body) and the UT probe is unused.
 
 Fault injection (:mod:`sim.faults`): blocked lasers (never return) and a force spike
 added to the measured wrench over a time window.
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import trimesh
@@ -32,9 +37,10 @@ from backend.core.transforms import invert_T, rotate_vectors, transform_points
 from backend.robot import ToolCalibration, load_tool_calibration
 
 from .couplant import CouplantFilm, CouplantModel
+from .errors import SceneError
 from .faults import BlockedLasers, Faults, FaultyRobot
 from .lasers import SimLaserArray
-from .ndt import UtProbeConfig
+from .ndt import SimTapTester, UtProbeConfig
 from .physics import (
     ContactParams,
     ContactPatch,
@@ -55,6 +61,9 @@ CELL_UT = UtProbeConfig(duration_s=38e-6)
 gates end by ~26 µs). 38 µs keeps the synthesis FFT at 4096 points; 40 µs needs 8192 and
 makes each A-scan about 5× slower."""
 
+CellTool = Literal["cw_probe", "tap_tester"]
+"""The tools a cell can carry: the CW UT probe or the instrumented tap tester."""
+
 
 @dataclass
 class SimCell:
@@ -72,6 +81,7 @@ class SimCell:
         mesh_base: True part surface in the base frame.
         physics: The MuJoCo physics cell the robot steps.
         couplant: The couplant film under the UT beam.
+        tapper: The tap tester on the tcp (``tool="tap_tester"`` cells), else None.
     """
 
     scene: Scene
@@ -85,6 +95,7 @@ class SimCell:
     mesh_base: trimesh.Trimesh
     physics: PhysicsCell
     couplant: CouplantFilm
+    tapper: SimTapTester | None = None
 
     @property
     def sim_robot(self) -> SimRobot:
@@ -148,6 +159,7 @@ def build_cell(
     ut: UtProbeConfig | None = None,
     couplant: CouplantModel | None = None,
     patch: ContactPatch | None = None,
+    tool: CellTool = "cw_probe",
 ) -> SimCell:
     """Assemble the simulated scanning cell (MuJoCo physics) for a scene and station.
 
@@ -162,18 +174,21 @@ def build_cell(
         couplant: Couplant film model.
         patch: Where the part's contact height field goes (default: the physics cell's
             choice, the surface within reach).
+        tool: ``cw_probe`` (the UT probe, default) or ``tap_tester`` (adds ``tapper``).
     """
     sc = scene if isinstance(scene, Scene) else load_scene(str(scene))
     world = build_world(sc)
     k = sc.station_index(station)
-    tool = load_tool_calibration("cw_probe")
+    if tool not in ("cw_probe", "tap_tester"):
+        raise SceneError(f"tool must be 'cw_probe' or 'tap_tester', got {tool!r}", field="tool")
+    cal = load_tool_calibration(tool)
     q_init = Q_REF.copy() if q0 is None else np.asarray(q0, dtype=np.float64)
     rng = np.random.default_rng(seed)
     cm = couplant or CouplantModel(seed=seed)
-    pc = build_physics(sc, k, patch=patch, params=ContactParams(friction=friction))
+    pc = build_physics(sc, k, tool=tool, patch=patch, params=ContactParams(friction=friction))
     mj = SimRobot(pc, q0=q_init, seed=seed)
     lasers: SimLaserArray | BlockedLasers = SimLaserArray(
-        world, k, tool, mj.pose_fn("tcp"), rng, frame="tcp"
+        world, k, cal, mj.pose_fn("tcp"), rng, frame="tcp"
     )
 
     def contact() -> ContactTruth:
@@ -192,7 +207,7 @@ def build_cell(
     def structure(points_base: F64) -> LocalStructure:
         return part.structure_at(transform_points(T_part_base, points_base))
 
-    film = CouplantFilm(world, k, tool, cm)
+    film = CouplantFilm(world, k, cal, cm)
     probe = TriggeredUtProbe(
         mj.pose_fn("tcp"),
         structure,
@@ -207,8 +222,22 @@ def build_cell(
     robot: SimRobot | FaultyRobot = mj
     if f.force_spike is not None:
         robot = FaultyRobot(mj, f.force_spike)
+    tapper = None
+    if tool == "tap_tester":
+        tapper = SimTapTester(mj.pose_fn("tcp"), structure, rng=np.random.default_rng(seed + 2))
     return SimCell(
-        sc, world, k, tool, robot, lasers, probe, contact, world.part_mesh_in_base(k), pc, film
+        sc,
+        world,
+        k,
+        cal,
+        robot,
+        lasers,
+        probe,
+        contact,
+        world.part_mesh_in_base(k),
+        pc,
+        film,
+        tapper,
     )
 
 

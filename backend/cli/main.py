@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from . import artifacts as artifacts_cli
+from . import calibrate as calibrate_cli
 from . import capture as capture_cli
 from . import csfa as csfa_cli
 from . import db as db_cli
@@ -22,6 +23,7 @@ from . import scan as scan_cli
 from . import serve as serve_cli
 from . import session as session_cli
 from . import stitch as stitch_cli
+from . import tap as tap_cli
 from . import users as users_cli
 from . import worker as worker_cli
 
@@ -44,11 +46,13 @@ serve_cli.register(app)
 worker_cli.register(app)
 plan_cli.register(app)
 scan_cli.register(app)
+tap_cli.register(app)
 csfa_cli.register(app)
 regate_cli.register(app)
 report_cli.register(app)
 stitch_cli.register(app)
 capture_cli.register(app)
+calibrate_cli.register(app)
 
 
 def _add_sim() -> None:

@@ -85,14 +85,25 @@ def register(app: typer.Typer) -> None:
             ),
         ] = 0.02,
         min_coverage: Annotated[
-            float,
+            float | None,
             typer.Option(
                 "--min-coverage",
                 min=0.0,
                 max=1.0,
-                help="Fail (exit 1, nothing written) when the plan covers less of the region [1].",
+                help="Fail (exit 1, nothing written) when the plan covers less of the region [1]. "
+                "Default 0.9 for cw_probe; 0 for tap_tester (a tap grid samples the region at "
+                "its points, it does not sweep it).",
             ),
-        ] = 0.9,
+        ] = None,
+        tool: Annotated[
+            str,
+            typer.Option(
+                "--tool",
+                help="Tool calibration the plan is for: cw_probe (UT probe, 25 mm face) | "
+                "tap_tester (instrumented tapper, 12 mm face: each waypoint is a tap point; "
+                "--spacing and --step [m] must be at least the face).",
+            ),
+        ] = "cw_probe",
         cell: Annotated[
             Path | None,
             typer.Option(
@@ -119,6 +130,10 @@ def register(app: typer.Typer) -> None:
 
         console = Console(stderr=True)
         try:
+            if tool == "tap_tester":
+                from backend.control import check_tap_grid
+
+                check_tap_grid(spacing, step)
             cell_doc = load_cell(cell) if cell is not None else None
             cap = load_capture(capture)
             region = load_roi(roi)
@@ -138,6 +153,7 @@ def register(app: typer.Typer) -> None:
                     locate=locate,  # type: ignore[arg-type]
                     margin_m=margin,
                     standoff_m=standoff,
+                    tool=tool,
                     progress=progress,
                     cell=cell_doc,
                 )
@@ -145,6 +161,8 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"error: {exc.message}; nothing written", err=True)
             raise typer.Exit(code=2) from exc
         share = float(p.meta["planned_fraction"])
+        if min_coverage is None:
+            min_coverage = 0.0 if tool == "tap_tester" else 0.9
         if p.approach is None:
             typer.echo(
                 "error: no collision-free approach from the capture configuration: "

@@ -42,6 +42,14 @@ from .safety import check_limits as check_limits
 from .scanner import ContactScanner as ContactScanner
 from .scanner import ScanResult as ScanResult
 from .summary import scan_summary as scan_summary
+from .tap_scan import MIN_SAMPLE_RATE_HZ as MIN_SAMPLE_RATE_HZ
+from .tap_scan import TAP_TOOL as TAP_TOOL
+from .tap_scan import TapConfig as TapConfig
+from .tap_scan import TapScanner as TapScanner
+from .tap_scan import TapScanResult as TapScanResult
+from .tap_scan import check_tap_grid as check_tap_grid
+from .tap_scan import tap_footprint_m as tap_footprint_m
+from .tap_scan import tap_plan_from_dict as tap_plan_from_dict
 from .timing import LoopTimer as LoopTimer
 from .translation import TangentStep as TangentStep
 from .translation import along_track_distance as along_track_distance

@@ -16,6 +16,7 @@ KIND_MODULES: tuple[str, ...] = (
     "backend.jobs.kinds_sim",
     "backend.jobs.kinds_plan",
     "backend.jobs.kinds_scan",
+    "backend.jobs.kinds_tap",
     "backend.jobs.kinds_csfa",
     "backend.jobs.kinds_ndt",
     "backend.jobs.kinds_stitch",

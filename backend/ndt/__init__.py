@@ -49,6 +49,13 @@ from .tapfusion import smooth_map as smooth_map
 from .tapfusion import tap_metrics as tap_metrics
 from .tapfusion import tap_spectra as tap_spectra
 from .tapfusion import window_length_s as window_length_s
+from .tapmaps import METRIC_SIGN as METRIC_SIGN
+from .tapmaps import TapIndication as TapIndication
+from .tapmaps import TapMapConfig as TapMapConfig
+from .tapmaps import TapMaps as TapMaps
+from .tapmaps import robust_z as robust_z
+from .tapmaps import tap_maps as tap_maps
+from .tapmaps import write_tap_outputs as write_tap_outputs
 from .ut_gates import GATE_NAMES as GATE_NAMES
 from .ut_gates import Gate as Gate
 from .ut_gates import GateSet as GateSet

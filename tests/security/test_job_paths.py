@@ -38,6 +38,7 @@ ROI = {"polygons": [[[0, 0], [10, 0], [10, 10]]]}
 VALID: dict[str, dict[str, Any]] = {
     "sim.capture": {"scene": "cfrp_plate"},
     "scan": {"scene": "cfrp_plate", "plan_id": ID},
+    "tap": {"scene": "cfrp_plate", "plan_id": ID},
     "plan": {"capture_id": ID, "roi": ROI},
     "stitch": {"session_id": ID, "code_size_m": 0.1212},
     "hull_twin": {"session_id": ID},
@@ -55,6 +56,11 @@ PATH_PARAMS = [
     ("scan", ("part_id",)),
     ("scan", ("session_id",)),
     ("scan", ("station_id",)),
+    ("tap", ("scene",)),
+    ("tap", ("plan_id",)),
+    ("tap", ("part_id",)),
+    ("tap", ("session_id",)),
+    ("tap", ("station_id",)),
     ("plan", ("capture_id",)),
     ("plan", ("capture_dir",)),  # removed: was a capture directory
     ("plan", ("options", "tool")),
