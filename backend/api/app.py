@@ -80,6 +80,7 @@ def _include_resource_routers(app: FastAPI) -> None:
         exports,
         jobs,
         parts,
+        recordings,
         reports,
         sessions,
         sim,
@@ -87,7 +88,7 @@ def _include_resource_routers(app: FastAPI) -> None:
     )
 
     app.include_router(auth.router, prefix="/api/v1")
-    for module in (parts, sessions, captures, jobs, artifacts, sim, exports, reports):
+    for module in (parts, sessions, captures, recordings, jobs, artifacts, sim, exports, reports):
         app.include_router(module.router, prefix="/api/v1", dependencies=[ReadAuth])
     app.include_router(viewer.router)
 
