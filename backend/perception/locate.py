@@ -2,7 +2,9 @@
 
 * Large part (bigger than the view): DBSCAN on the cloud; the cluster closest to
   the camera is the part (a slender one — a rail or a post in front — passed over),
-  outliers (reflections, stray pixels) fall out.
+  joined by the clusters that continue its surface where something in front cut it in
+  two (:mod:`backend.perception.continuation`); outliers (reflections, stray pixels)
+  fall out.
 * Small part (smaller than the view): SSIM between a calibration image of the empty
   cell and the image with the part → binary map of dissimilar pixels → contours →
   filled regions → back-project → DBSCAN → the largest or the closest cluster.
@@ -24,6 +26,7 @@ from numpy.typing import NDArray
 from backend.core.arrays import F64
 
 from .cloud import PixelCloud
+from .continuation import continues
 from .errors import LocateError
 
 
@@ -32,7 +35,8 @@ class LocateResult:
     """Which points belong to the part.
 
     Attributes:
-        mask: (N,) True for the part's points.
+        mask: (N,) True for the part's points: the chosen cluster and the clusters that
+            continue its surface across a shadow.
         labels: (N,) DBSCAN label of every point (-1 = noise).
         label: The label chosen as the part.
         cluster_sizes: Points per label, indexed by label.
@@ -251,10 +255,35 @@ def _breadth(cloud: PixelCloud, idx: NDArray[np.intp]) -> float:
     return float(hi - lo)
 
 
+def _joined(
+    cloud: PixelCloud, labels: NDArray[np.int32], sizes: NDArray[np.int64], label: int
+) -> NDArray[np.bool_]:
+    """The points of cluster ``label`` and of every big cluster that continues its
+    surface across a shadow (:func:`backend.perception.continuation.continues`)."""
+    mask: NDArray[np.bool_] = np.asarray(labels == label)
+    if not JOIN_SHADOWED:
+        return mask
+    part = np.stack([c[mask] for c in cloud.xyz], axis=1)
+    for k in np.flatnonzero(sizes >= JOIN_MIN_POINTS):
+        if k == label:
+            continue
+        other = np.asarray(labels == k)
+        if continues(part, np.stack([c[other] for c in cloud.xyz], axis=1)):
+            mask |= other
+    return mask
+
+
+JOIN_SHADOWED = True
+"""Join to the part the clusters that continue its surface (a part cut by a shadow)."""
+
+JOIN_MIN_POINTS = 500
+"""Clusters smaller than this are not judged for a join."""
+
+
 def _result(
     cloud: PixelCloud, labels: NDArray[np.int32], sizes: NDArray[np.int64], label: int
 ) -> LocateResult:
-    mask = labels == label
+    mask = _joined(cloud, labels, sizes, label)
     # The pixels of the part through the index image (-1, no point, reads False).
     img = np.take(np.append(mask, False), cloud.index)
     return LocateResult(mask, labels, label, sizes, img)

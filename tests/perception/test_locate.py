@@ -50,9 +50,10 @@ def test_with_a_region_the_part_is_the_cluster_most_inside_it() -> None:
 @pytest.mark.parametrize("width_px", [30, 80, 250])
 def test_a_rail_or_post_in_front_is_not_the_part(width_px: int) -> None:
     """A rail across the whole view (or a post up it) nearer than the part cuts the part
-    in two and is the closest cluster: the part is one of the two halves, with or without
-    a region over everything (the halves are 0.16-0.33 m broad, the bars 0.03-0.07 m). A
-    bar 250 px (0.22 m at 0.45 m) across is broad."""
+    in two and is the closest cluster: the part is both halves (one surface across the
+    bar's shadow), with or without a region over everything (the halves are 0.16-0.33 m
+    broad, the bars 0.03-0.07 m). A bar 250 px (0.22 m at 0.45 m) across is broad: a
+    panel in front, the closest cluster, and the part beyond it is not joined to it."""
     s = HullScene()
     c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
     for axis in (0, 1):
@@ -71,9 +72,10 @@ def test_a_rail_or_post_in_front_is_not_the_part(width_px: int) -> None:
             on_bar = (res.image_mask & bar).sum()
             if width_px * 0.45 / c.K[0, 0] < 0.9 * SLENDER_M:
                 assert on_bar == 0
-                assert res.image_mask.sum() > 0.3 * (~bar).sum()  # a half of the part
+                assert res.image_mask.sum() > 0.97 * (~bar).sum()  # both halves
             else:
                 assert on_bar > 0.9 * bar.sum()  # a panel in front is the closest cluster
+                assert (res.image_mask & ~bar).sum() < 0.01 * (~bar).sum()
 
 
 def test_small_part_by_ssim() -> None:
