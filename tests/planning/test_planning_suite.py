@@ -25,7 +25,7 @@ COLLIDING = {2, 3, 7, 19}
 """Cases whose plan has a colliding motion (measured: obstacles and surface out of view)."""
 NO_APPROACH = {7}
 """Cases without a planned approach (none exists for 7: the audit finds none either)."""
-LOW_COVERAGE = {0, 19}
+LOW_COVERAGE = {19}
 """Cases below 90 % coverage of the reachable true surface."""
 GOAL_UNMET = "issue 10: goal not met yet on these cases (docs/planning-suite.md)"
 
