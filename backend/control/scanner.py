@@ -8,7 +8,9 @@ move over the next segment's start and re-couple where a segment starts far from
 last one) and retract. Every period is recorded; A-scans are fired every
 ``ut_spacing_m`` of travel in contact. A protective stop (over-force, contact lost
 past the timeout, joint/speed limit) decelerates, retracts along the normal and ends
-the run with its reason; the data recorded so far is kept. Each control period, and the
+the run with its reason; the data recorded so far is kept. A stop of the robot's own
+controller (:class:`~backend.hardware.RobotStopError`: protective or emergency stop) ends
+the run with its reason and no retract (the stopped arm takes no motion). Each control period, and the
 free motions built from periods, are :class:`~backend.control.loop.ControlLoop`'s.
 """
 
@@ -22,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64
+from backend.hardware import RobotStopError
 from backend.robot import ik_tcp, nearest_solution
 
 from .checkpoint import ResumeFrom, SegmentCheckpoint, segment_standoff_m, segment_starts
@@ -40,7 +43,9 @@ class ScanResult:
     Attributes:
         recorder: Telemetry and A-scans.
         completed: Every waypoint was visited without a protective stop.
-        stop_reason: Machine-readable reason of a protective stop, else None.
+        stop_reason: Machine-readable reason of a protective stop, else None
+            (``"protective_stop"`` / ``"emergency_stop"`` when the robot's controller
+            stopped the arm).
         stop_message: Human-readable reason, else None.
         reached: (N,) True for each waypoint reached in contact.
         wall_time_s: Wall-clock duration of the run [s].
@@ -116,10 +121,17 @@ class ContactScanner(ControlLoop):
                 reached[i] = True
                 if on_segment is not None and i in last_of:
                     self._checkpoint(on_segment, last_of[i], i + 1)
+        except RobotStopError as stop:
+            # The controller stopped the arm itself: it takes no motion until an operator
+            # clears the stop, so there is nothing to retract through.
+            reason, message = stop.reason, stop.message
         except ProtectiveStopError as stop:
             reason, message = stop.reason, stop.message
             if not self._clear:
-                self._safe_retract()
+                try:
+                    self._safe_retract()
+                except RobotStopError as robot_stop:
+                    message = f"{message}; then, while retracting: {robot_stop.message}"
         except BaseException:
             if not self._clear:
                 self._safe_retract()
