@@ -5,7 +5,9 @@ What ``hullscan tap`` and the ``tap`` job run: the plan is checked for the tap t
 the plan's capture configuration (no teleport: the scan starts with the planned approach),
 :class:`backend.control.tap_scan.TapScanner` taps every waypoint, and
 :func:`backend.ndt.tapmaps.tap_maps` / :func:`~backend.ndt.tapmaps.write_tap_outputs` write
-``taps.npz``, ``indications.json``, the map PNGs and ``summary.json``.
+``taps.npz``, ``indications.json``, the map PNGs and ``summary.json``;
+:func:`backend.reconstruction.write_tap_layers` the maps as C-scan files
+(``cscan_tap_<metric>.npz``) and the twin of the tapped region (``twin.ply`` / ``.glb``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from backend.control import (
     tap_plan_from_dict,
 )
 from backend.ndt import TapMapConfig, TapMaps, tap_maps, write_tap_outputs
+from backend.reconstruction import ReconstructionError, tap_frame, write_tap_layers
 
 from .cell import SimCell, build_cell
 from .scene import Scene, load_scene
@@ -62,8 +65,11 @@ def run_tap_scan(
     on_progress: Callable[[int, int, str], None] | None = None,
     on_state: Callable[[Any, float], None] | None = None,
     check: Callable[[], None] | None = None,
+    twin: bool = True,
 ) -> TapRun:
     """Check the plan, tap it in the physics cell and write the maps to ``out``.
+
+    ``twin``: also build and export the twin of the tapped region.
 
     Raises:
         PlanFormatError: The plan is not a tap plan, too fine, or for another scene/station
@@ -87,6 +93,7 @@ def run_tap_scan(
     a = result.arrays()
     maps = None
     files: dict[str, Path] = {}
+    extra: dict[str, Any] = {}
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     if len(result.taps) >= 2:
@@ -112,6 +119,25 @@ def run_tap_scan(
                 "sample_rate_hz": np.array(a["sample_rate_hz"]),
             },
         )
+        try:
+            opts = plan_doc["options"]
+            half = 0.5 * float(np.hypot(float(opts["spacing_m"]), float(opts["step_m"])))
+            layer_files, twin_info = write_tap_layers(maps, out_dir, twin=twin, half_width_m=half)
+            frame = tap_frame(maps)
+        except ReconstructionError as exc:  # the taps span no surface patch (one line)
+            extra["twin"] = {"error": exc.message}
+        else:
+            files.update(layer_files)
+            first = next(iter(maps.grids.values()))
+            extra["map"] = {
+                "cell_m": maps.config.cell_m,
+                "origin_m": [float(x) for x in maps.origin_m],
+                "shape": list(first.shape),
+                "T_base_map": frame.T_base_map.tolist(),
+            }
+            extra["window_m"] = maps.config.window_m
+            if twin:
+                extra["twin"] = twin_info
     summary = {
         "scene": sc.name,
         "station": station,
@@ -128,6 +154,7 @@ def run_tap_scan(
         "windows_s": None if maps is None else list(maps.windows_s),
         "pitch_m": None if maps is None else list(maps.pitch_m),
         "n_indications": 0 if maps is None else len(maps.indications),
+        **extra,
     }
     files["summary.json"] = out_dir / "summary.json"
     files["summary.json"].write_text(json.dumps(summary, indent=1))

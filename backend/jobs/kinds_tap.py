@@ -4,9 +4,11 @@ Params: scene (a built-in name), station, plan_id (a stored plan made with the t
 seed, and the optional part, session and station rows. Progress is ``waypoint i of N`` with
 the stage; live robot state is published as ``robot.state`` events at about 25 Hz of wall
 time. Results: ``taps.npz``, ``indications.json``, ``summary.json`` and the map PNGs as
-artifacts, and the indications in the result. A plan for another tool or a grid finer than
-the tapper footprint fails the job with the reason before the cell is built; a protective
-stop fails it after the taps made so far are stored.
+artifacts; a scan row, one C-scan row per map (``contact_time`` τ and k, ``tap_energy`` E
+and E_ε, ``tap_modal`` q and q_full) and the twin of the tapped region with the maps as
+layers (:mod:`.tap_store`), and the indications in the result. A plan for another tool or
+a grid finer than the tapper footprint fails the job with the reason before the cell is
+built; a protective stop fails it after the taps made so far are stored (scan ``aborted``).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from .errors import JobError
 from .kinds_sim import SceneName, load_builtin_scene
 from .references import RowId, read_plan_document
 from .registry import job_kind
-from .stored_files import store_files
+from .tap_store import persist_tap_scan
 
 PUBLISH_PERIOD_S = 0.04
 """Wall-clock period of ``robot.state`` events [s] (25 Hz)."""
@@ -87,9 +89,17 @@ def tap_job(ctx: JobContext, params: TapParams) -> dict[str, Any]:
             check=ctx.check_cancelled,
         )
         ctx.report(0.9, stage="storing")
-        with ctx.session_factory() as session:
-            digests = store_files(session, ctx.store, run.files)
-            session.commit()
+        ids = persist_tap_scan(
+            ctx.session_factory,
+            ctx.store,
+            run.files,
+            run.summary,
+            plan_id=plan_id,
+            job_id=ctx.job_id,
+            station_id=params.station_id,
+            session_id=params.session_id,
+            part_id=params.part_id,
+        )
         indications = (
             json.loads(run.files["indications.json"].read_text())["indications"]
             if ("indications.json" in run.files)
@@ -98,11 +108,11 @@ def tap_job(ctx: JobContext, params: TapParams) -> dict[str, Any]:
     if not run.result.completed:
         raise TapStoppedError(
             f"protective stop ({run.result.stop_reason}): {run.result.stop_message}; "
-            f"{len(run.result.taps)} of {len(plan)} taps stored"
+            f"{len(run.result.taps)} of {len(plan)} taps stored in scan {ids['scan_id']}"
         )
     return {
         "plan_id": plan_id,
         "summary": run.summary,
         "indications": indications,
-        "artifacts": digests,
+        **ids,
     }

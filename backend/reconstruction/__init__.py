@@ -16,6 +16,10 @@ from .scan_dir import ScanOutputs as ScanOutputs
 from .scan_dir import write_scan_dir as write_scan_dir
 from .surface_map import SurfaceFrame as SurfaceFrame
 from .surface_map import fit_surface_frame as fit_surface_frame
+from .tap_twin import build_tap_twin as build_tap_twin
+from .tap_twin import tap_frame as tap_frame
+from .tap_twin import tap_grids as tap_grids
+from .tap_twin import write_tap_layers as write_tap_layers
 from .twin import Twin as Twin
 from .twin import ball_pivot_mesh as ball_pivot_mesh
 from .twin import build_twin as build_twin
