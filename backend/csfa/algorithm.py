@@ -19,8 +19,8 @@ from numpy.typing import ArrayLike
 
 from backend.core.arrays import F64
 from backend.core.transforms import transform_points
-from backend.hardware import LaserArray, Robot
-from backend.robot import ToolCalibration, fk
+from backend.hardware import LaserArray, Robot, RobotState
+from backend.robot import UR10E, ToolCalibration, fk
 
 from .config import CsfaConfig, CsfaResult, StopReason, laser_radius, validate
 from .errors import CsfaError, CsfaInputError
@@ -32,7 +32,15 @@ from .geometry import (
     predict_neighbour,
     tangent_frame,
 )
-from .motion import ConfigFilter, choose_configurations, move_joints, safe_path, tool_pose, travel
+from .motion import (
+    ConfigFilter,
+    blend_to,
+    choose_configurations,
+    move_joints,
+    safe_path,
+    tool_pose,
+    travel,
+)
 
 ProgressFn = Callable[[int, int, float], None]
 """``(points found, open points, simulated time [s])`` after every visit."""
@@ -62,6 +70,7 @@ class _State:
     failed: int = 0
     unreachable: int = 0
     safe_moves: int = 0
+    last_dq: F64 | None = None
 
     @property
     def all_hits(self) -> F64:
@@ -81,10 +90,13 @@ def _read(st: _State) -> F64 | None:
     return transform_points(T, np.mean(acc, axis=0))
 
 
-def _measure(st: _State, T: F64) -> tuple[F64, LocalFit] | None:
+def _measure(st: _State, T: F64, *, partial: bool = False) -> tuple[F64, LocalFit] | None:
     """Read at the current pose ``T``; on a partial reading shift along the tool axis once
-    to centre the lasers' window. Returns the hits and the local fit, or None."""
-    hits = _read(st)
+    to centre the lasers' window. Returns the hits and the local fit, or None.
+
+    ``partial``: the reading at ``T`` is already known to be partial (read on the move):
+    go straight to the shifted readings."""
+    hits = None if partial else _read(st)
     if hits is None:
         r = st.lasers.read()
         v = r.valid
@@ -103,14 +115,57 @@ def _measure(st: _State, T: F64) -> tuple[F64, LocalFit] | None:
                 break
     if hits is None:
         return None
+    return hits, _fit(st, hits, T)
+
+
+def _measure_on_move(st: _State, q: F64, T_target: F64) -> tuple[F64, LocalFit] | None:
+    """Blend onto ``q`` (the configuration of ``T_target``) without stopping, reading the
+    lasers in the last ``reads`` control periods of the approach, each read placed by the
+    tcp pose of its own period (the motion compensated). A partial reading on the point
+    goes to :func:`_measure`'s shifted readings at rest; one lost only on the way in is
+    read again at rest on the point."""
+    s = st.robot.state()
+    dq = q - s.q
+    step = float(np.linalg.norm(T_target[:3, 3] - s.T_base_tcp[:3, 3]))
+    v = np.zeros(6)
+    prev, st.last_dq = st.last_dq, dq
+    along = prev is not None and float(dq @ prev) > 0.9 * np.linalg.norm(dq) * np.linalg.norm(prev)
+    if along and 1e-6 < step <= st.cfg.blend_max_step * st.cfg.spacing_m:
+        # on a raster row (this step continues the last): pass at the cruise speed along
+        # it, as the next step will likely continue it too, no joint faster than it can
+        # brake in ``pass_brake_s``
+        v_lim = st.cfg.pass_brake_s * UR10E.a_max
+        v = dq * min(st.cfg.pass_speed_m_s / step, float(np.min(v_lim / (np.abs(dq) + 1e-12))))
+    reads: list[F64] = []
+    ok = [True]
+
+    def on_sync(left: int, state: RobotState) -> None:
+        if left < st.cfg.reads and ok[0]:
+            r = st.lasers.read()
+            ok[0] = bool(np.all(r.valid))
+            if ok[0]:
+                reads.append(transform_points(state.T_base_tcp, r.points_tcp))
+
+    end, _ = blend_to(st.robot, q, v, on_sync=on_sync)
+    if not ok[0] or len(reads) < st.cfg.reads:
+        if bool(np.all(st.lasers.read().valid)):  # lost only on the way in: read at rest
+            move_joints(st.robot, q)
+            return _measure(st, st.robot.state().T_base_tcp)
+        st.robot.stop()  # brake unless a retry moves the arm
+        return _measure(st, end.T_base_tcp, partial=True)
+    hits = np.mean(reads, axis=0)
+    return hits, _fit(st, hits, end.T_base_tcp)
+
+
+def _fit(st: _State, hits: F64, T: F64) -> LocalFit:
+    """Eq. 3.2 over the three hits read at tcp pose ``T``, then the local quadric."""
     z = T[:3, 2]
     n3 = normal_from_three(hits, z)
     # Eq. 3.2's plane under the tool, then the quadric over this and nearby readings
     foot = T[:3, 3] + z * float((hits.mean(axis=0) - T[:3, 3]) @ z)
     radius = st.cfg.fit_radius_m or st.cfg.spacing_m + laser_radius(st.tool) + 0.005
     pool = np.concatenate([st.all_hits, hits])
-    fit = fit_local(pool, foot, n3, radius_m=radius, reference=st.cfg.reference)
-    return hits, fit
+    return fit_local(pool, foot, n3, radius_m=radius, reference=st.cfg.reference)
 
 
 def _retry_curved(st: _State, o: _Open) -> tuple[F64, LocalFit] | None:
@@ -289,8 +344,11 @@ def run_csfa(
             break
         o, q, via_safe = pick
         T = tool_pose(o.p, o.n, o.travel, cfg.standoff_m)
-        _go(st, q, T, via_safe)
-        got = _measure(st, robot.state().T_base_tcp)
+        if cfg.measure_on_move and not via_safe:
+            got = _measure_on_move(st, q, T)
+        else:
+            _go(st, q, T, via_safe)
+            got = _measure(st, robot.state().T_base_tcp)
         if got is None:
             got = _retry_curved(st, o)
         if got is None:

@@ -30,7 +30,15 @@ class CsfaConfig:
         max_joint_step_rad: Joint-motion limit of one step [rad] (ch. 3.4.1).
         safe_height_m: Lift of the safe-point travel above the surface [m].
         lookahead: Open points (from the top of the stack) considered per choice.
-        reads: Laser reads averaged per measurement (one per control period).
+        reads: Laser reads averaged per measurement (one per control period; on the
+            move each read is placed by the tcp pose of its own period).
+        measure_on_move: Measure while passing a neighbouring point (blended moves, the
+            last ``reads`` control periods of the approach) instead of stopping there; a
+            partial reading stops on the point and measures at rest.
+        pass_speed_m_s: Tcp speed [m/s] while passing a point measured on the move.
+        pass_brake_s: No joint passes a point faster than it brakes to rest in this time
+            [s] at its acceleration limit (bounds the cost of a turn).
+        blend_max_step: Moves longer than this many spacings arrive at rest.
         lost_after: Failed visits in a row after which the last found point is re-read;
             if the lasers see nothing there either, the surface is lost.
         fit_radius_m: Hits within this radius of a point fit its quadric [m]; None:
@@ -48,6 +56,10 @@ class CsfaConfig:
     safe_height_m: float = 0.10
     lookahead: int = 48
     reads: int = 3
+    measure_on_move: bool = True
+    pass_speed_m_s: float = 0.25
+    pass_brake_s: float = 0.15
+    blend_max_step: float = 1.5
     lost_after: int = 8
     fit_radius_m: float | None = None
     max_points: int = 20000

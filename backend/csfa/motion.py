@@ -98,6 +98,138 @@ def choose_configurations(
     return Choice(q, m)
 
 
+def hermite_duration(
+    dq: F64, v0: F64, v1: F64, v_lim: F64, a_lim: F64, period_s: float, *, max_s: float = 10.0
+) -> float:
+    """Shortest duration [s], a whole number of control periods, of the cubic Hermite
+    segment that moves every joint by ``dq`` from speed ``v0`` to speed ``v1`` within the
+    speed and acceleration bounds.
+
+    The acceleration of a cubic is linear in time, so it peaks at an end
+    (``6·dq/D² − (4·v0 + 2·v1)/D`` and ``−6·dq/D² + (2·v0 + 4·v1)/D``); the speed peaks at
+    an end or where the acceleration crosses zero.
+
+    Args:
+        dq: Joint displacements (6,) [rad].
+        v0: Joint speeds at the start (6,) [rad/s].
+        v1: Joint speeds at the end (6,) [rad/s].
+        v_lim: Speed bounds (6,) [rad/s].
+        a_lim: Acceleration bounds (6,) [rad/s²].
+        period_s: Control period [s].
+        max_s: Longest duration tried [s].
+
+    Returns:
+        The duration [s]; inf if none up to ``max_s`` keeps the limits.
+    """
+    D = (np.arange(1, int(np.ceil(max_s / period_s)) + 1) * period_s)[:, None]
+    a0 = 6.0 * dq / D**2 - (4.0 * v0 + 2.0 * v1) / D
+    a1 = -6.0 * dq / D**2 + (2.0 * v0 + 4.0 * v1) / D
+    da = a1 - a0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ts = np.where(da != 0.0, -a0 / da, -1.0)  # fraction of D where the speed peaks
+        vpk = np.where((ts > 0.0) & (ts < 1.0), v0 + 0.5 * a0 * ts * D, 0.0)
+    ok = np.all((np.abs(a0) <= a_lim) & (np.abs(a1) <= a_lim) & (np.abs(vpk) <= v_lim), axis=1)
+    if not ok.any():
+        return float("inf")
+    return float(D[int(np.argmax(ok)), 0])
+
+
+def _hermite(q0: F64, v0: F64, q1: F64, v1: F64, D: float, t: F64) -> F64:
+    """Cubic Hermite positions (T, 6) at times ``t`` (T,) [s] of a segment of duration D."""
+    s = (np.asarray(t) / D)[:, None]
+    s2, s3 = s * s, s * s * s
+    return np.asarray(
+        (2 * s3 - 3 * s2 + 1) * q0
+        + (s3 - 2 * s2 + s) * D * v0
+        + (-2 * s3 + 3 * s2) * q1
+        + (s3 - s2) * D * v1
+    )
+
+
+def _trapezoid(q0: F64, q1: F64, period_s: float, speed_scale: float) -> F64:
+    """Samples (K, 6), one per control period, of the synchronised rest-to-rest trapezoid
+    along the joint-space line (:func:`backend.planning.time_parameterize`)."""
+    path = np.stack([q0, q1])
+    times = time_parameterize(path, scale=speed_scale)
+    steps = int(np.ceil(times[-1] / period_s))
+    if not steps:
+        return np.zeros((0, 6))
+    ts = np.arange(1, steps + 1) * period_s
+    return np.asarray(sample_trajectory(path, times, ts, scale=speed_scale))
+
+
+def _stream(robot: Robot, qs: F64, on_sync: Callable[[int, RobotState], None] | None) -> RobotState:
+    """Follow sampled positions (K, 6), one per control period, with speed commands that
+    reach each sample at its period's end (exact tracking within the arm's limits)."""
+    T = robot.control_period_s
+    state = robot.state()
+    for k, qk in enumerate(qs):
+        robot.command_joint_velocities((qk - state.q) / T)
+        state = robot.sync()
+        if on_sync is not None:
+            on_sync(k, state)
+    return state
+
+
+def blend_to(
+    robot: Robot,
+    q_target: ArrayLike,
+    v_target: ArrayLike,
+    *,
+    speed_scale: float = 0.95,
+    description: RobotDescription = UR10E,
+    pass_fractions: tuple[float, ...] = (1.0, 0.5, 0.0),
+    on_sync: Callable[[int, RobotState], None] | None = None,
+) -> tuple[RobotState, int]:
+    """Move from the current configuration and speed to ``q_target`` arriving at speed
+    ``v_target`` (or a fraction of it) without stopping: a cubic Hermite segment in
+    joint space, as short as ``speed_scale`` of the joint limits allows.
+
+    The arm keeps its last speed command when this returns: the next move (or
+    :func:`move_joints`) must follow before the controller runs on.
+
+    Args:
+        robot: The arm.
+        q_target: Configuration (6,) [rad] at the segment's end.
+        v_target: Joint speeds (6,) [rad/s] there.
+        speed_scale: Fraction of the joint speed and acceleration limits to use.
+        description: Arm description (limits).
+        pass_fractions: Arrival speeds tried, as fractions of ``v_target``: the segment
+            is the shortest of them (a sharp turn is quicker arriving slower).
+        on_sync: Called as ``(periods_left, state)`` after each of the segment's K
+            control periods (``periods_left`` = 0 at the end).
+
+    Returns:
+        The state at the end and the number of control periods K.
+    """
+    q1 = np.asarray(q_target, dtype=np.float64)
+    v1 = np.asarray(v_target, dtype=np.float64)
+    s = robot.state()
+    T = robot.control_period_s
+    v_lim, a_lim = description.v_max * speed_scale, description.a_max * speed_scale
+    D, v_end = np.inf, v1
+    for f in pass_fractions:  # the quickest of the arrival speeds f·v_target
+        d = hermite_duration(q1 - s.q, s.qd, f * v1, v_lim, a_lim, T, max_s=min(D, 10.0))
+        if d < D:
+            D, v_end = d, f * v1
+    v1 = v_end
+    trapezoid = _trapezoid(s.q, q1, T, speed_scale) if np.max(np.abs(s.qd)) < 1e-3 else None
+    if trapezoid is not None and len(trapezoid) * T <= D:
+        qs = trapezoid  # from rest, stopping: the synchronised trapezoid is quicker
+    elif np.isfinite(D):
+        K = round(D / T)
+        qs = _hermite(s.q, s.qd, q1, v1, D, np.arange(1, K + 1, dtype=np.float64) * T)
+    else:
+        raise CsfaError("no joint move within 10 s meets the speed and acceleration limits")
+    K = len(qs)
+
+    def tick(k: int, state: RobotState) -> None:
+        if on_sync is not None:
+            on_sync(K - 1 - k, state)
+
+    return _stream(robot, qs, tick), K
+
+
 def move_joints(
     robot: Robot,
     q_target: ArrayLike,
@@ -106,26 +238,24 @@ def move_joints(
     timeout_s: float = 30.0,
     speed_scale: float = 0.95,
 ) -> RobotState:
-    """Move to a configuration along the joint-space line and wait until at rest there.
+    """Move to a configuration and wait until at rest there.
 
-    The move is one synchronised trapezoid (:func:`backend.planning.time_parameterize`,
-    ``speed_scale`` of the joint limits) streamed as position targets, one per control
-    period, so it takes the planned time rather than the position servo's slow tail.
+    From rest the move is one synchronised trapezoid along the joint-space line
+    (:func:`backend.planning.time_parameterize`, ``speed_scale`` of the joint limits);
+    from a moving arm (after :func:`blend_to`) a cubic Hermite segment that brakes onto
+    the target. Either is streamed as speed commands that reach each period's sample, so
+    the move takes the planned time with no servo tail; the arm then holds the target.
 
     Raises:
         CsfaError: If the arm is not there ``timeout_s`` of controller time after the plan.
     """
     q = np.asarray(q_target, dtype=np.float64)
     state = robot.state()
-    path = np.stack([state.q, q])
-    times = time_parameterize(path, scale=speed_scale)
     T = robot.control_period_s
-    steps = int(np.ceil(times[-1] / T))
-    if steps:
-        ts = np.arange(1, steps + 1) * T
-        for qk in sample_trajectory(path, times, ts, scale=speed_scale):
-            robot.command_joint_positions(qk)
-            state = robot.sync()
+    if np.max(np.abs(state.qd)) > 1e-3:
+        state, _ = blend_to(robot, q, np.zeros(6), speed_scale=speed_scale)
+    else:
+        state = _stream(robot, _trapezoid(state.q, q, T, speed_scale), None)
     robot.command_joint_positions(q)
     for _ in range(int(timeout_s / T)):
         if np.max(np.abs(state.q - q)) < tol_rad and np.max(np.abs(state.qd)) < 1e-3:
@@ -182,7 +312,9 @@ def safe_path(
 __all__ = [
     "Choice",
     "ConfigFilter",
+    "blend_to",
     "choose_configurations",
+    "hermite_duration",
     "move_joints",
     "safe_path",
     "tool_pose",

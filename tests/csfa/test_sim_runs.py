@@ -57,8 +57,11 @@ def test_aerofoil_30mm_covers_reachable_surface_accurately() -> None:
     cov = coverage(reachable_samples(cell, cfg, res.q[0]), res, cfg.spacing_m)
     print(f"aerofoil: n={len(res.p)} sim={res.sim_time_s:.0f}s cov={cov:.4f} {err}")
     assert res.stopped_because == "complete"
-    assert err["dist_max_m"] < 1e-4
-    assert err["normal_err_max_deg"] < 0.4
+    # measured on the move: 1035 points, 396 s simulated (632 s stopping at every point),
+    # 0.050 mm, 0.26°, coverage 0.997
+    assert res.sim_time_s < 400.0
+    assert err["dist_max_m"] < 5.5e-5
+    assert err["normal_err_max_deg"] < 0.3
     assert cov >= 0.99
 
 
@@ -75,8 +78,8 @@ def test_bowl_eq_3_11b_voxel_covers_voxel_equal_spacing_stops_early() -> None:
         f"voxel=spacing n={len(res2.p)} cov={cov2:.4f}"
     )
     assert res.voxel_m == pytest.approx(0.04 * np.sqrt(1 - (3.0 * 0.02) ** 2) / np.sqrt(3))
-    assert cov >= 0.99  # measured 1.0000 (216 points)
-    # measured 0.979 with 126 points: the fill closes early, leaving gaps between points
+    assert cov >= 0.99  # measured 1.0000 (215 points)
+    # measured 0.955 with 122 points: the fill closes early, leaving gaps between points
     assert cov2 <= 0.985 and len(res2.p) < 0.7 * len(res.p)
 
 
