@@ -18,6 +18,12 @@ physics cell of :mod:`sim.physics` (probe–part contact is MuJoCo contact):
   its face; the arm then carries the tap-tester tool (its sprung 12 mm tapper tip is the
   MuJoCo contact body) and the UT probe is unused.
 
+The plant (:mod:`sim.plant`, ``plant=``): ``"ideal"`` (the default for now; the acceptance
+tests were measured on it) or ``"honest"`` / a :class:`sim.plant.PlantModel`: F/T noise and
+drift per the UR10e datasheet, RTDE-like command latency and timestamp jitter, encoder
+noise, and true laser mounts and tcp off the nominal calibration (``SimCell.tool`` stays the
+nominal one, what the backend holds; ``SimCell.true_tool`` is where the lasers really are).
+
 Fault injection (:mod:`sim.faults`): blocked lasers (never return) and a force spike
 added to the measured wrench over a time window.
 """
@@ -50,6 +56,7 @@ from .physics import (
     surface_distance,
 )
 from .physics.press import Q_REF
+from .plant import PlantModel, resolve_plant
 from .scan_truth import ContactTruth
 from .scene import Scene, load_scene
 from .structure import LocalStructure
@@ -82,6 +89,8 @@ class SimCell:
         physics: The MuJoCo physics cell the robot steps.
         couplant: The couplant film under the UT beam.
         tapper: The tap tester on the tcp (``tool="tap_tester"`` cells), else None.
+        plant: The plant model the cell was built with.
+        true_tool: Where the lasers and tcp really are (``tool`` on the ideal plant).
     """
 
     scene: Scene
@@ -96,6 +105,8 @@ class SimCell:
     physics: PhysicsCell
     couplant: CouplantFilm
     tapper: SimTapTester | None = None
+    plant: PlantModel | None = None
+    true_tool: ToolCalibration | None = None
 
     @property
     def sim_robot(self) -> SimRobot:
@@ -160,6 +171,7 @@ def build_cell(
     couplant: CouplantModel | None = None,
     patch: ContactPatch | None = None,
     tool: CellTool = "cw_probe",
+    plant: PlantModel | str = "ideal",
 ) -> SimCell:
     """Assemble the simulated scanning cell (MuJoCo physics) for a scene and station.
 
@@ -175,7 +187,10 @@ def build_cell(
         patch: Where the part's contact height field goes (default: the physics cell's
             choice, the surface within reach).
         tool: ``cw_probe`` (the UT probe, default) or ``tap_tester`` (adds ``tapper``).
+        plant: ``"ideal"`` (default), ``"honest"`` or a :class:`sim.plant.PlantModel`; its
+            draws are seeded from ``seed``.
     """
+    pm = resolve_plant(plant)
     sc = scene if isinstance(scene, Scene) else load_scene(str(scene))
     world = build_world(sc)
     k = sc.station_index(station)
@@ -186,10 +201,27 @@ def build_cell(
     rng = np.random.default_rng(seed)
     cm = couplant or CouplantModel(seed=seed)
     pc = build_physics(sc, k, tool=tool, patch=patch, params=ContactParams(friction=friction))
-    mj = SimRobot(pc, q0=q_init, seed=seed)
-    lasers: SimLaserArray | BlockedLasers = SimLaserArray(
-        world, k, cal, mj.pose_fn("tcp"), rng, frame="tcp"
+    mj = SimRobot(
+        pc,
+        q0=q_init,
+        seed=seed,
+        ft_noise=(pm.ft_sigma_force_n, pm.ft_sigma_torque_nm),
+        ft_bias=(pm.ft_bias_force_n, pm.ft_bias_torque_nm),
+        ft_drift=(pm.ft_drift_force_n_rt_s, pm.ft_drift_torque_nm_rt_s),
+        latency_periods=pm.draw_latency(seed),
+        timestamp_jitter_s=pm.timestamp_jitter_s,
+        encoder_sigma_rad=pm.encoder_sigma_rad,
+        plant_seed=int(np.random.SeedSequence([seed, 0x46542D]).generate_state(1)[0]),
     )
+    true_cal = _true_tool(cal, pm, seed)
+    if true_cal is cal:
+        lasers: SimLaserArray | BlockedLasers = SimLaserArray(
+            world, k, cal, mj.pose_fn("tcp"), rng, frame="tcp"
+        )
+    else:
+        # The physics' probe sits at the nominal tcp; the true lasers are cast from the
+        # flange and read out with the nominal calibration, as the backend does.
+        lasers = SimLaserArray(world, k, true_cal, mj.pose_fn("flange"), rng, nominal=cal)
 
     def contact() -> ContactTruth:
         cs = pc.contact_state(collisions=False)
@@ -238,7 +270,34 @@ def build_cell(
         pc,
         film,
         tapper,
+        pm,
+        true_cal,
     )
+
+
+def _true_tool(cal: ToolCalibration, pm: PlantModel, seed: int) -> ToolCalibration:
+    """The true laser mounts of a plant (``cal`` itself when they are exact).
+
+    :func:`sim.lasers.true_laser_tool` draws the mounts and a tcp offset along the tool
+    axis; the physics' probe stays at the nominal tcp, so a probe ``d`` longer than drawn
+    is the lasers ``d`` nearer the part relative to it: the tcp offset is moved onto the
+    laser mounts and the true tcp kept nominal.
+    """
+    if pm.mounts_exact:
+        return cal
+    from dataclasses import replace
+
+    from .lasers import true_laser_tool
+
+    rng = np.random.default_rng([seed, 0x4D4F554E54])
+    t = true_laser_tool(
+        cal, rng, mount_m=pm.laser_mount_m, mount_rad=pm.laser_mount_rad, tcp_m=pm.tcp_m
+    )
+    shift = np.eye(4)
+    shift[:3, 3] = np.asarray(cal.T_flange_tcp)[:3, 3] - np.asarray(t.T_flange_tcp)[:3, 3]
+    lasers = shift[None] @ np.asarray(t.T_flange_laser)
+    lasers.flags.writeable = False
+    return replace(t, T_flange_laser=lasers, T_flange_tcp=cal.T_flange_tcp)
 
 
 def reference_configuration(p_base: ArrayLike) -> F64:

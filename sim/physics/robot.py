@@ -10,11 +10,18 @@ controller, the arm refuses a position target or a start configuration outside t
 (:class:`PhysicsError` naming the joint); a velocity or twist command that runs a joint
 into its range stops that joint there (the joint-limit protective stop) and sets
 ``limit_flags.position``.
+
+By default the arm is ideal: a command acts in the very next period, the reported
+timestamps are exact multiples of the period and the joint positions are exact. The honest
+plant (:mod:`sim.plant`) adds, each from its own seeded generator: a command latency of a
+few periods (as RTDE's), jitter on the reported timestamps (so the controller's loop timer
+sees a σ_t) and encoder noise on the reported joint positions and tcp pose.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -24,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from backend.core.arrays import F64
+from backend.core.transforms import so3_exp
 from backend.hardware import RobotState
 from backend.robot import UR10E, RobotDescription
 
@@ -88,6 +96,15 @@ class SimRobot:
         robot: Arm description (limits).
         dls_damping: Damping λ of the Cartesian velocity solve.
         ft_noise: (σ_force [N], σ_torque [N·m]) of the F/T sensor.
+        ft_bias: 1σ (force [N], torque [N·m]) of the F/T sensor's per-run bias.
+        ft_drift: Random-walk intensity (force [N/√s], torque [N·m/√s]) of its drift.
+        latency_periods: Control periods between a command and the period it acts in [-].
+        timestamp_jitter_s: 1σ of the reported period ``Δt_s`` [s] (timestamps
+            ``k·T + e_k`` with ``e_k`` white, σ/√2, clipped to ±0.4 T).
+        encoder_sigma_rad: 1σ of the joint encoder noise on the reported ``q`` [rad]
+            (the reported tcp pose follows it through the Jacobian).
+        plant_seed: Seed of the latency-free plant imperfections (bias, drift, jitter,
+            encoder noise); independent of ``seed``.
     """
 
     def __init__(
@@ -100,6 +117,12 @@ class SimRobot:
         robot: RobotDescription = UR10E,
         dls_damping: float = 0.01,
         ft_noise: tuple[float, float] = (0.05, 0.002),
+        ft_bias: tuple[float, float] = (0.0, 0.0),
+        ft_drift: tuple[float, float] = (0.0, 0.0),
+        latency_periods: int = 0,
+        timestamp_jitter_s: float = 0.0,
+        encoder_sigma_rad: float = 0.0,
+        plant_seed: int = 1,
     ) -> None:
         n = round(control_period_s / cell.timestep_s)
         if n < 1 or abs(n * cell.timestep_s - control_period_s) > 1e-12:
@@ -132,9 +155,23 @@ class SimRobot:
         self._lam2 = (dls_damping**2 * np.eye(6)).reshape(-1)
         self._y = np.zeros(6)
         self._qd_full = np.zeros(m.nv)
+        if latency_periods < 0 or timestamp_jitter_s < 0.0 or encoder_sigma_rad < 0.0:
+            raise PhysicsError("latency, timestamp jitter and encoder noise must be ≥ 0")
         self.ft = SimForceTorqueSensor(
-            cell, seed=seed, sigma_force_n=ft_noise[0], sigma_torque_nm=ft_noise[1]
+            cell,
+            seed=seed,
+            sigma_force_n=ft_noise[0],
+            sigma_torque_nm=ft_noise[1],
+            bias=ft_bias,
+            drift=ft_drift,
+            period_s=control_period_s,
+            drift_seed=plant_seed,
         )
+        self.latency_periods = int(latency_periods)
+        self.timestamp_jitter_s = float(timestamp_jitter_s)
+        self.encoder_sigma_rad = float(encoder_sigma_rad)
+        self._plant_rng = np.random.default_rng([plant_seed, 0x504C414E54])
+        self._pending: deque[tuple[int, Mode, F64]] = deque()
         self._callbacks: list[Callable[[RobotState], None]] = []
         self._q: F64 = np.zeros(6)
         self._qd: F64 = np.zeros(6)
@@ -162,24 +199,26 @@ class SimRobot:
         Raises:
             PhysicsError: If a joint of ``q`` lies outside its range (beyond 1e-9 rad).
         """
-        self._mode, self._target = "position", self._in_range(self._vec(q, "q"), "target")
+        self._command("position", self._in_range(self._vec(q, "q"), "target"))
 
     def command_joint_velocities(self, qd: NDArray[np.float64]) -> None:
         """Joint speeds (6,) [rad/s]."""
-        self._mode, self._target = "velocity", self._vec(qd, "qd")
-        self._target_list = self._target.tolist()
+        self._command("velocity", self._vec(qd, "qd"))
 
     def command_tcp_velocity(self, twist_base: NDArray[np.float64]) -> None:
         """TCP twist (6,) (vx, vy, vz, wx, wy, wz) in the base frame [m/s, rad/s] (DLS)."""
-        self._mode, self._target = "tcp_velocity", self._vec(twist_base, "twist_base")
+        self._command("tcp_velocity", self._vec(twist_base, "twist_base"))
 
     def stop(self) -> None:
         """Decelerate to rest at the acceleration limit (protective stop)."""
-        self._mode, self._target = "stop", np.zeros(6)
+        self._command("stop", np.zeros(6))
 
     def sync(self) -> RobotState:
         """Advance one control period and return the new state."""
         T = self._period
+        while self._pending and self._pending[0][0] <= self._cycle:
+            _, mode, target = self._pending.popleft()
+            self._apply(mode, target)
         qd, vel, acc = self._limit(self._desired_velocity())
         q0 = self._q
         q1 = q0 + qd * T
@@ -216,6 +255,7 @@ class SimRobot:
         self._qd_list = [0.0] * 6
         self._mode = "hold"
         self._target = self._q.copy()
+        self._pending.clear()
         self._cycle = 0
         self.limit_flags = _FLAGS[False, False, False]
         self.limit_events = 0
@@ -246,6 +286,18 @@ class SimRobot:
         return self._cycle
 
     # --- internals --------------------------------------------------------------------
+    def _command(self, mode: Mode, target: F64) -> None:
+        """Act on a command now (no latency) or queue it for ``latency_periods`` on."""
+        if self.latency_periods == 0:
+            self._apply(mode, target)
+        else:
+            self._pending.append((self._cycle + self.latency_periods, mode, target))
+
+    def _apply(self, mode: Mode, target: F64) -> None:
+        self._mode, self._target = mode, target
+        if mode == "velocity":
+            self._target_list = target.tolist()
+
     @staticmethod
     def _vec(v: ArrayLike, name: str) -> F64:
         a = np.array(v, dtype=np.float64)
@@ -318,6 +370,17 @@ class SimRobot:
 
     def _make_state(self) -> RobotState:
         T = self.cell.T_base_tcp()
-        return RobotState(
-            self._cycle * self._period, self._q.copy(), self._qd.copy(), T, self.ft.read_wrench(T)
-        )
+        w = self.ft.read_wrench(T)
+        t = self._cycle * self._period
+        q = self._q.copy()
+        if self.timestamp_jitter_s > 0.0 and self._cycle > 0:
+            e = self._plant_rng.standard_normal() * self.timestamp_jitter_s / math.sqrt(2.0)
+            t += min(max(e, -0.4 * self._period), 0.4 * self._period)
+        if self.encoder_sigma_rad > 0.0:
+            dq = self._plant_rng.standard_normal(6) * self.encoder_sigma_rad
+            J = self.cell.tcp_jacobian()
+            T = T.copy()
+            T[:3, 3] += J[:3] @ dq
+            T[:3, :3] = so3_exp(J[3:] @ dq) @ T[:3, :3]
+            q = q + dq
+        return RobotState(t, q, self._qd.copy(), T, w)
