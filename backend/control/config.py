@@ -24,7 +24,9 @@ class ScanConfig:
         settle_timeout_s: Longest settle [s].
         force: PI force gains and target.
         safety: Protective-stop limits.
-        orientation_gain: Damping factor of ω̂ (thesis 0.5).
+        orientation_gain: Damping factor of ω̂, the share of the orientation error
+            corrected per loop period (thesis 0.5; 0.15 keeps the loop stable with up to
+            three periods of command latency, docs/control.md "Command latency").
         laser_jump_deg: Laser-plane normals that jump more than this from the last
             accepted one are ignored until confirmed (``LaserPlaneFilter``) [deg].
         hold_fallback_deg: While the orientation is held (fewer than 3 plausible laser
@@ -54,7 +56,7 @@ class ScanConfig:
     settle_timeout_s: float = 2.0
     force: ForceGains = field(default_factory=ForceGains)
     safety: SafetyLimits = field(default_factory=SafetyLimits)
-    orientation_gain: float = 0.5
+    orientation_gain: float = 0.15
     laser_jump_deg: float = 1.0
     hold_fallback_deg: float = 2.0
     max_angular_rate_rad_s: float = 1.0
