@@ -10,6 +10,7 @@ from fastapi import FastAPI
 
 from backend import __version__
 from backend.core.settings import Settings, get_settings
+from backend.hardware import CellProvider, unavailable_cell
 
 from .deps import Services
 from .middleware import BodyLimitMiddleware, RequestIdMiddleware
@@ -17,35 +18,62 @@ from .problems import install_problem_handlers
 from .routes import health
 
 
-def build_services(settings: Settings) -> Services:
-    """Open the database, artifact store and job backend described by ``settings``."""
+def open_cell(settings: Settings) -> CellProvider:
+    """The cell ``settings.cell`` names (the app factory is the API process's wiring).
+
+    Raises:
+        CellUnavailableError: This build cannot provide it (``ur``).
+    """
+    if settings.cell == "sim":
+        from sim.provider import SimCellProvider
+
+        return SimCellProvider()
+    raise unavailable_cell(settings.cell)
+
+
+def build_services(settings: Settings, cell: CellProvider | None = None) -> Services:
+    """Open the database, artifact store, job backend and cell described by ``settings``."""
     from backend.db import make_engine, make_session_factory
     from backend.jobs import make_backend
     from backend.storage import ArtifactStore
+
+    cell = cell or open_cell(settings)
 
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
     session_factory = make_session_factory(engine)
     store = ArtifactStore.from_settings(settings)
     jobs = make_backend(settings=settings, session_factory=session_factory)
-    return Services(settings=settings, session_factory=session_factory, store=store, jobs=jobs)
+    return Services(
+        settings=settings, session_factory=session_factory, store=store, jobs=jobs, cell=cell
+    )
 
 
-def create_app(settings: Settings | None = None, *, start_jobs: bool = True) -> FastAPI:
+def create_app(
+    settings: Settings | None = None,
+    *,
+    start_jobs: bool = True,
+    cell: CellProvider | None = None,
+) -> FastAPI:
     """The hullscan REST API.
 
     Args:
         settings: Configuration; read from the environment when omitted.
         start_jobs: Start the job backend (inline workers, heartbeat monitor) with the app.
+        cell: The cell; the one ``settings.cell`` names when omitted.
+
+    Raises:
+        CellUnavailableError: ``settings.cell`` cannot be provided by this build.
     """
     settings = settings or get_settings()
+    cell = cell or open_cell(settings)  # refused here, at start-up, not at the first job
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # Blocking routes run in anyio's thread pool; 40 threads contending for the GIL
         # starve the event loop, so health and streams wait behind the writes.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
-        services = build_services(settings)
+        services = build_services(settings, cell)
         app.state.services = services
         if start_jobs:
             services.jobs.start()

@@ -10,6 +10,7 @@ from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
+from backend.hardware import CellProvider
 from backend.jobs import JobBackend
 from backend.storage import ArtifactStore
 
@@ -26,12 +27,14 @@ class Services:
         session_factory: Database sessions of the API process.
         store: The artifact store (limited to ``settings.max_upload_bytes`` per artifact).
         jobs: The job backend that runs submitted jobs and carries their events.
+        cell: The cell (``settings.cell``): its scenes for the routes.
     """
 
     settings: Settings
     session_factory: sessionmaker[Session]
     store: ArtifactStore
     jobs: JobBackend
+    cell: CellProvider
 
 
 def get_services(request: Request) -> Services:

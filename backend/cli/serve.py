@@ -42,6 +42,7 @@ def run(
     if refusal:
         typer.echo(f"hullscan run: {refusal}", err=True)
         raise typer.Exit(2)
+    cell = open_cell(settings)
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
@@ -53,7 +54,9 @@ def run(
         from frontend.viewer import start_viewer
 
         viewer_handle = start_viewer(
-            settings, token=(lambda: viewer_token(settings)) if settings.auth_enabled else None
+            settings,
+            token=(lambda: viewer_token(settings)) if settings.auth_enabled else None,
+            cell=cell,
         )
     api = f"http://{settings.api_host}:{settings.api_port}"
     typer.echo(f"hullscan API     {api}  (OpenAPI at {api}/docs)")
@@ -67,9 +70,10 @@ def run(
     typer.echo(f"authentication   {auth}")
     typer.echo(f"database         {settings.resolved_database_url}")
     typer.echo(f"job backend      {settings.job_backend}")
+    typer.echo(f"cell             {settings.cell}")
     try:
         uvicorn.run(
-            create_app(settings),
+            create_app(settings, cell=cell),
             host=settings.api_host,
             port=settings.api_port,
             log_level=log_level,
@@ -77,6 +81,19 @@ def run(
     finally:
         if viewer_handle is not None:
             viewer_handle.stop()
+
+
+def open_cell(settings: Any) -> Any:
+    """The cell ``settings.cell`` names; a cell this build lacks ends the command (exit 2)."""
+    from backend.hardware import CellUnavailableError, unavailable_cell
+
+    if settings.cell == "sim":
+        from sim.provider import SimCellProvider
+
+        return SimCellProvider()
+    exc: CellUnavailableError = unavailable_cell(settings.cell)
+    typer.echo(f"hullscan: {exc.message}", err=True)
+    raise typer.Exit(2)
 
 
 def exposure_refusal(settings: Any) -> str | None:

@@ -25,14 +25,18 @@ def worker(
     from backend.core.settings import get_settings
     from backend.jobs import default_queue_name, run_worker
 
+    from .serve import open_cell
+
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     settings = get_settings()
+    open_cell(settings)  # a cell this build lacks is refused before any process starts
     name = queue or default_queue_name()
     typer.echo(
         f"hullscan worker: {processes} process(es) x {threads} thread(s) on queue {name!r}, "
-        f"broker {settings.broker_url}, database {settings.resolved_database_url}"
+        f"broker {settings.broker_url}, database {settings.resolved_database_url}, "
+        f"cell {settings.cell}"
     )
     raise typer.Exit(
         run_worker(settings=settings, processes=processes, threads=threads, queue_name=name)

@@ -56,6 +56,11 @@ class Settings(BaseSettings):
         "larger ones are a 413 before they are parsed.",
     )
 
+    cell: Literal["sim", "ur"] = Field(
+        "sim",
+        description="The cell the jobs drive: sim, the MuJoCo-simulated UR10e cell; ur, a real "
+        "UR10e cell (its provider is not in this build yet: the service refuses to start).",
+    )
     job_backend: Literal["inline", "dramatiq"] = Field(
         "inline",
         description="inline: worker processes inside `hullscan run`; dramatiq: Redis queue.",

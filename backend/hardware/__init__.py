@@ -1,4 +1,5 @@
-"""The hardware boundary: small Protocols that the simulated cell (and real drivers) implement.
+"""The hardware boundary: small Protocols that the simulated cell (and real drivers) implement,
+and the cell a service runs on (:class:`CellProvider`, chosen by ``HULLSCAN_CELL``).
 
 Adapters to real hardware: :class:`URRobot` / :class:`URForceTorque` (a UR10e over
 ur_rtde, :func:`connect_ur`) and :class:`RealSenseCamera` (a D415 over pyrealsense2).
@@ -27,6 +28,18 @@ from ._ur_rtde_api import RobotStopError as RobotStopError
 from ._ur_rtde_api import RTDEControl as RTDEControl
 from ._ur_rtde_api import RTDEReceive as RTDEReceive
 from ._ur_rtde_api import URConnectionError as URConnectionError
+from .cell import CaptureErrorModel as CaptureErrorModel
+from .cell import CellName as CellName
+from .cell import CellProvider as CellProvider
+from .cell import CellUnavailableError as CellUnavailableError
+from .cell import CsfaStation as CsfaStation
+from .cell import ScanStation as ScanStation
+from .cell import SceneGeometry as SceneGeometry
+from .cell import SceneInfo as SceneInfo
+from .cell import SceneMesh as SceneMesh
+from .cell import TapOutcome as TapOutcome
+from .cell import UnknownSceneError as UnknownSceneError
+from .cell import unavailable_cell as unavailable_cell
 from .realsense import Distortion as Distortion
 from .realsense import PoseHistory as PoseHistory
 from .realsense import RealSenseCamera as RealSenseCamera

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -16,12 +17,46 @@ from . import lifecycle
 from .errors import JobCancelled, JobError, JobLost, JobTimedOut
 from .events import EventPublisher, progress_event, telemetry_event
 
+if TYPE_CHECKING:
+    from backend.hardware import CellProvider
+
 PERSIST_INTERVAL_S = 0.5
 """Shortest time between two progress writes to the database, in [s]."""
 PUBLISH_INTERVAL_S = 0.1
 """Shortest time between two published progress events, in [s]."""
 CANCEL_POLL_S = 0.25
 """``check_cancelled`` reads the database at most this often, in [s]."""
+
+_cell: CellProvider | None = None
+_cell_factory: Callable[[Settings], CellProvider] | None = None
+
+
+def use_cell_factory(factory: Callable[[Settings], CellProvider]) -> None:
+    """Name how this process builds its cell from the settings (the wiring calls this)."""
+    global _cell_factory
+    _cell_factory = factory
+
+
+def install_cell(cell: CellProvider | None) -> None:
+    """Make ``cell`` this process's cell (None: build it again from the settings when asked)."""
+    global _cell
+    _cell = cell
+
+
+def process_cell(settings: Settings | None = None) -> CellProvider:
+    """This process's cell: the installed one, else built from ``settings.cell``.
+
+    Raises:
+        JobError: No wiring said how to build a cell in this process.
+    """
+    global _cell
+    if _cell is None:
+        if _cell_factory is None:
+            raise JobError("no cell is configured in this process")
+        from backend.core.settings import get_settings
+
+        _cell = _cell_factory(settings or get_settings())
+    return _cell
 
 
 class JobContext:
@@ -34,6 +69,7 @@ class JobContext:
         session_factory: Database sessions for the job's own rows (plans, scans ...).
         store: The artifact store.
         deadline: ``time.monotonic()`` value after which the job has timed out.
+        cell: The cell the job drives (``settings.cell``; :func:`process_cell` when omitted).
     """
 
     def __init__(
@@ -46,6 +82,7 @@ class JobContext:
         store: ArtifactStore,
         events: EventPublisher,
         timeout_s: float,
+        cell: CellProvider | None = None,
     ) -> None:
         self.job_id = job_id
         self.attempt = attempt
@@ -55,6 +92,7 @@ class JobContext:
         self.timeout_s = timeout_s
         self.deadline = time.monotonic() + timeout_s
         self._events = events
+        self._cell = cell
         self._lock = threading.Lock()
         self._cancel = False
         self._lost = False
@@ -63,6 +101,13 @@ class JobContext:
         self._last_publish = 0.0
         self._progress: tuple[float, str | None, str | None] = (0.0, None, None)
         self._persisted: tuple[float, str | None, str | None] | None = None
+
+    @property
+    def cell(self) -> CellProvider:
+        """The cell the job drives (built on first use when none was given)."""
+        if self._cell is None:
+            self._cell = process_cell(self.settings)
+        return self._cell
 
     def report(self, fraction: float, stage: str | None = None, message: str | None = None) -> None:
         """Record progress; rate-limited so jobs may call it as often as they like.

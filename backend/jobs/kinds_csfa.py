@@ -1,4 +1,4 @@
-"""The ``csfa`` job kind: autonomous surface discovery (thesis ch. 3) in the simulated cell.
+"""The ``csfa`` job kind: autonomous surface discovery (thesis ch. 3) in the job's cell.
 
 Params: scene (a built-in name), station, start_point (base frame [m]), spacing, kappa_max,
 voxel (default Eq. 3.11b), standoff, reference (the raster direction), seed. Progress is
@@ -54,10 +54,9 @@ def csfa_job(ctx: JobContext, params: CsfaParams) -> dict[str, Any]:
     """Discover the reachable surface from one point with the tool's lasers."""
     from backend.core.errors import HullscanError
     from backend.csfa import CsfaConfig, write_csfa_dir
-    from sim.csfa_run import csfa_cell, run_in_cell, truth_errors, write_truth
 
     ctx.report(0.01, stage="loading", message=params.scene)
-    scene = load_builtin_scene(params.scene)
+    load_builtin_scene(params.scene, ctx.cell)
     cfg = CsfaConfig(
         spacing_m=params.spacing,
         kappa_max=params.kappa_max,
@@ -66,7 +65,9 @@ def csfa_job(ctx: JobContext, params: CsfaParams) -> dict[str, Any]:
         reference=params.reference,
     )
     try:
-        cell = csfa_cell(scene, params.station, seed=params.seed, start_point=params.start_point)
+        cell = ctx.cell.csfa_station(
+            params.scene, params.station, start_point=params.start_point, seed=params.seed
+        )
     except HullscanError as exc:
         raise _job_error(exc) from exc
     last = [0.0]
@@ -92,20 +93,20 @@ def csfa_job(ctx: JobContext, params: CsfaParams) -> dict[str, Any]:
         )
 
     try:
-        res = run_in_cell(cell, params.start_point, config=cfg, on_progress=on_progress)
+        res = cell.run(params.start_point, config=cfg, on_progress=on_progress)
     except HullscanError as exc:
         raise _job_error(exc) from exc
     for i in range(seen[0], len(res.p)):  # points the last progress call did not see
         ctx.publish("csfa.point", {"i": i, "t": float(res.t[i]), "n_open": 0})
     ctx.report(0.92, stage="storing")
     with tempfile.TemporaryDirectory() as tmp:
-        write_truth(cell, tmp)
+        cell.write_truth(Path(tmp))
         summary = write_csfa_dir(
             res,
             tmp,
             scene=params.scene,
             station=params.station,
-            truth=truth_errors(cell, res.p, res.n),
+            truth=cell.truth_errors(res.p, res.n),
         )
         files = {
             name: Path(tmp) / name for name in ("points.npz", "summary.json", "truth/part_base.ply")

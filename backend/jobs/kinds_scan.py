@@ -1,4 +1,4 @@
-"""The ``scan`` job kind: execute a plan in the simulated (MuJoCo) cell and persist everything.
+"""The ``scan`` job kind: execute a plan in the job's cell (``ctx.cell``) and persist everything.
 
 Params: scene (a built-in name), station, plan_id (a stored plan: its plan.json is read from
 the artifact store), speed. The local CLI (``hullscan scan --plan FILE``) is what runs a plan
@@ -69,16 +69,14 @@ class ScanStoppedError(JobError):
 
 @job_kind("scan", params=ScanParams, moves_robot=True)
 def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
-    """Execute a raster plan as a force-controlled contact scan in the simulated cell."""
+    """Execute a raster plan as a force-controlled contact scan in the job's cell."""
     from backend.control import ContactScanner, ScanConfig, plan_from_dict, start_configuration
-    from sim.cell import build_cell
-    from sim.faults import Faults
 
     ctx.report(0.01, stage="loading", message=params.scene)
     with ctx.session_factory() as session:
         doc, plan_id = read_plan_document(session, ctx.store, plan_id=params.plan_id)
     plan = plan_from_dict(doc)
-    scene = load_builtin_scene(params.scene)
+    scene = load_builtin_scene(params.scene, ctx.cell)
     # the robot stands where the capture was taken; the scan starts with the approach
     q0 = start_configuration(plan, scene=scene.name, station=params.station)
     cfg = ScanConfig(speed_m_s=params.speed, ut_spacing_m=params.ut_spacing)
@@ -93,10 +91,15 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
         assert q_last is not None  # resuming means an earlier attempt recorded one
         q0 = q_last
         progress.start_attempt(t_offset_s=resume.recorder.t_offset_s)
-    faults = None
-    if params.faults is not None:
-        faults = Faults(tuple(params.faults.blocked_lasers), params.faults.force_spike)
-    cell = build_cell(scene, params.station, q0=q0, seed=params.seed, faults=faults)
+    faults = params.faults or ScanFaults()
+    cell = ctx.cell.scan_station(
+        params.scene,
+        params.station,
+        q0=q0,
+        seed=params.seed,
+        blocked_lasers=faults.blocked_lasers,
+        force_spike=faults.force_spike,
+    )
     if resume is not None:
         cell.restore_robot(q0, force_n=progress.robot_force_n)  # pressed on the part, maybe
     last = [0.0]
@@ -148,9 +151,7 @@ def scan_job(ctx: JobContext, params: ScanParams) -> dict[str, Any]:
         extra: dict[str, Any] = {"scene": params.scene, "station": params.station}
         if progress.data["resumes"]:
             extra["resumed"] = progress.data["resumes"]
-        out = write_scan_dir(
-            result, tmp, material=cell.world.part.material.name, extra_summary=extra
-        )
+        out = write_scan_dir(result, tmp, material=cell.material, extra_summary=extra)
         ctx.report(0.95, stage="storing")
         ids = _persist(ctx, params, plan_id, out)
     if result.stop_reason is not None:

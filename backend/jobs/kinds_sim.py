@@ -1,38 +1,33 @@
-"""Job kinds that drive the simulated cell (``sim.capture``), and the scenes they may name.
+"""The capture job kind (``sim.capture``) and the scenes job params may name.
 
-The simulator is imported inside the job (and inside the scene-name check) so the service
-never needs it unless a simulated scene is asked for; a real cell would register its own
-capture kind.
+The capture comes from the job's cell (``ctx.cell``, chosen by the setting ``cell``); the
+scene names are the cell's own (:func:`~.context.process_cell`).
 
-A scene is named by a built-in name only (``sim/scenes/*.yaml``): a scene file names meshes
-and textures the worker opens, so a client-chosen file would let it read any server file.
+A scene is named by one of the cell's names only (the simulated cell's ``sim/scenes/*.yaml``):
+a scene file names meshes and textures the worker opens, so a client-chosen file would let it
+read any server file.
 """
 
 from __future__ import annotations
 
-import tempfile
-from importlib import resources
-from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field, StringConstraints, model_validator
 
-from .capture_io import CAPTURE_MEDIA_TYPES, save_capture_files
-from .context import JobContext
+from .capture_io import save_capture_files
+from .context import JobContext, process_cell
 from .errors import JobError
 from .references import RowId, enum_schema, registered
 from .registry import job_kind
 
 if TYPE_CHECKING:
-    from sim.scene import Scene
+    from backend.hardware import CellProvider, SceneInfo
 
 
 def builtin_scene_names() -> list[str]:
-    """The built-in scenes (``sim.scene.list_builtin_scenes``), sorted."""
-    from sim.scene import list_builtin_scenes
-
-    return list_builtin_scenes()
+    """The scenes of this process's cell, sorted."""
+    return sorted(process_cell().scenes())
 
 
 SceneName = Annotated[
@@ -47,19 +42,18 @@ SceneName = Annotated[
 """A scene by its built-in name; a path or an unknown name does not validate."""
 
 
-def load_builtin_scene(name: str) -> Scene:
-    """The built-in scene ``name``, read from the file the listing found (never ``Path(name)``).
+def load_builtin_scene(name: str, cell: CellProvider | None = None) -> SceneInfo:
+    """The scene ``name`` of ``cell`` (this process's cell when omitted), never ``Path(name)``.
 
     Raises:
-        JobError: ``name`` is not a built-in scene.
+        JobError: ``name`` is not one of the cell's scenes.
     """
-    from sim.scene import load_scene
+    from backend.core.errors import HullscanError
 
-    root = Path(str(resources.files("sim") / "scenes"))
-    files = {n: root / f"{n}.yaml" for n in builtin_scene_names()}
-    if name not in files:
-        raise JobError(f"unknown scene {name!r}; built-in scenes: {', '.join(files)}")
-    return load_scene(files[name])
+    try:
+        return (cell or process_cell()).scene_info(name)
+    except HullscanError as exc:
+        raise JobError(exc.message) from exc
 
 
 class SimCaptureParams(BaseModel):
@@ -103,37 +97,22 @@ class SimCaptureParams(BaseModel):
 
 @job_kind("sim.capture", params=SimCaptureParams)
 def sim_capture(ctx: JobContext, params: SimCaptureParams) -> dict[str, Any]:
-    """Take an RGB-D capture in the simulated cell and store it as a capture."""
-    from sim.capture import CAPTURE_ERRORS, capture_marker, capture_station, write_capture
-
+    """Take an RGB-D capture with the job's cell and store it as a capture."""
     ctx.report(0.05, stage="loading scene", message=params.scene)
-    scene = load_builtin_scene(params.scene)
+    load_builtin_scene(params.scene, ctx.cell)
     ctx.report(0.2, stage="capturing", message=f"station {params.station}")
-    errors = CAPTURE_ERRORS[params.errors]
-    if params.marker is not None:
-        capture = capture_marker(
-            scene,
-            params.station,
-            params.marker,
-            distance=0.5 if params.distance is None else params.distance,
-            seed=params.seed,
-            errors=errors,
-            match_stations=params.match_stations,
-        )
-    else:
-        capture = capture_station(
-            scene,
-            params.station,
-            look_at=None if params.look_at is None else np.asarray(params.look_at, dtype=float),
-            distance=params.distance,
-            seed=params.seed,
-            errors=errors,
-        )
+    files = ctx.cell.capture(
+        params.scene,
+        params.station,
+        look_at=None if params.look_at is None else np.asarray(params.look_at, dtype=float),
+        distance=params.distance,
+        seed=params.seed,
+        errors=params.errors,
+        marker=params.marker,
+        match_stations=params.match_stations,
+    )
     ctx.check_cancelled()
     ctx.report(0.8, stage="storing")
-    with tempfile.TemporaryDirectory() as tmp:
-        write_capture(capture, Path(tmp))
-        files = {n: (Path(tmp) / n).read_bytes() for n in CAPTURE_MEDIA_TYPES}
     with ctx.session_factory() as session:
         row = save_capture_files(
             session,

@@ -1,4 +1,4 @@
-"""The ``tap`` job kind: tap a stored tap-tester plan in the simulated (MuJoCo) cell.
+"""The ``tap`` job kind: tap a stored tap-tester plan in the job's cell (``ctx.cell``).
 
 Params: scene (a built-in name), station, plan_id (a stored plan made with the tap tester),
 seed, and the optional part, session and station rows. Progress is ``waypoint i of N`` with
@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -51,13 +52,12 @@ class TapStoppedError(JobError):
 def tap_job(ctx: JobContext, params: TapParams) -> dict[str, Any]:
     """Tap every waypoint of a stored tap plan and store the maps and indications."""
     from backend.control import tap_plan_from_dict
-    from sim.tap_run import run_tap_scan
 
     ctx.report(0.01, stage="loading", message=params.scene)
     with ctx.session_factory() as session:
         doc, plan_id = read_plan_document(session, ctx.store, plan_id=params.plan_id)
     plan = tap_plan_from_dict(doc)  # a UT plan or too fine a grid: refused before anything runs
-    scene = load_builtin_scene(params.scene)
+    load_builtin_scene(params.scene, ctx.cell)
     last = [0.0]
 
     def on_state(s: Any, force_n: float) -> None:
@@ -78,11 +78,11 @@ def tap_job(ctx: JobContext, params: TapParams) -> dict[str, Any]:
         ctx.report(0.05 + 0.8 * i / max(n, 1), stage=stage, message=f"waypoint {i + 1} of {n}")
 
     with tempfile.TemporaryDirectory() as tmp:
-        run = run_tap_scan(
-            scene,
+        run = ctx.cell.tap(
+            params.scene,
             params.station,
             doc,
-            tmp,
+            Path(tmp),
             seed=params.seed,
             on_progress=on_progress,
             on_state=on_state,

@@ -1,4 +1,4 @@
-"""What a job worker process opens when it starts: job kinds, database and artifact store.
+"""What a job worker process opens when it starts: job kinds, cell, database and artifact store.
 
 The inline pool's worker processes and the dramatiq processes of ``hullscan worker`` both
 start through :func:`worker_services`, so every process that runs jobs knows the same kinds
@@ -17,12 +17,30 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.core.settings import Settings
 from backend.db import make_engine, make_session_factory
+from backend.hardware import CellProvider, unavailable_cell
 from backend.storage import ArtifactStore
 
+from .context import install_cell, use_cell_factory
 from .kinds import load_kinds
 
 LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 """Log line format of worker processes."""
+
+
+def open_cell(settings: Settings) -> CellProvider:
+    """The cell ``settings.cell`` names: the wiring of the processes that run jobs.
+
+    Raises:
+        CellUnavailableError: The cell cannot be provided by this build (``ur``).
+    """
+    if settings.cell == "sim":
+        from sim.provider import SimCellProvider
+
+        return SimCellProvider()
+    raise unavailable_cell(settings.cell)
+
+
+use_cell_factory(open_cell)
 
 
 @dataclass(frozen=True)
@@ -34,11 +52,13 @@ class WorkerServices:
         session_factory: Database sessions of this process.
         store: The artifact store at ``settings.artifact_dir``, limited to
             ``settings.max_upload_bytes`` per artifact.
+        cell: The cell the jobs drive (``settings.cell``), also this process's cell.
     """
 
     settings: Settings
     session_factory: sessionmaker[Session]
     store: ArtifactStore
+    cell: CellProvider
 
 
 @contextmanager
@@ -54,8 +74,13 @@ def worker_services(
 
     Yields:
         The services; the database engine is disposed of on exit.
+
+    Raises:
+        CellUnavailableError: ``settings.cell`` cannot be provided by this build.
     """
     logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
+    cell = open_cell(settings)
+    install_cell(cell)
     load_kinds()
     engine = make_engine(database_url or settings.resolved_database_url)
     try:
@@ -63,6 +88,7 @@ def worker_services(
             settings=settings,
             session_factory=make_session_factory(engine),
             store=ArtifactStore.from_settings(settings),
+            cell=cell,
         )
     finally:
         engine.dispose()

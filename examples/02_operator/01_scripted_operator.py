@@ -39,6 +39,7 @@ def main(argv: list[str] | None = None) -> None:
     from backend.core.settings import Settings
     from backend.db import upgrade
     from frontend.viewer import start_viewer
+    from sim.provider import SimCellProvider
 
     with tempfile.TemporaryDirectory() as tmp:
         settings = Settings(
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
             )
         )
         threading.Thread(target=server.run, daemon=True).start()
-        viewer = start_viewer(settings)
+        viewer = start_viewer(settings, cell=SimCellProvider())
         app = viewer.app
         print(f"operator page: {viewer.url}")
         try:

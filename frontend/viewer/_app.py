@@ -11,7 +11,7 @@ import logging
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
@@ -35,6 +35,9 @@ from ._scene import (
 from ._workflow import WorkflowPanels
 from .errors import RoiEditError, ViewerError
 
+if TYPE_CHECKING:
+    from backend.hardware import CellProvider
+
 log = logging.getLogger(__name__)
 
 BOARD_DEPTH_M = 0.25
@@ -50,11 +53,15 @@ class OperatorApp:
     Args:
         server: A started viser server.
         api: Client of the hullscan API.
+        cell: The cell whose static geometry the scene shows (None: none is drawn).
     """
 
-    def __init__(self, server: viser.ViserServer, api: ApiClient) -> None:
+    def __init__(
+        self, server: viser.ViserServer, api: ApiClient, *, cell: CellProvider | None = None
+    ) -> None:
         self.server = server
         self.api = api
+        self.cell = cell
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hullscan-viewer")
         self._lock = threading.RLock()
         self.capture: Capture | None = None
@@ -194,7 +201,9 @@ class OperatorApp:
         self._update_stations()
         scene, station = self.scene_name, self.station
         self.set_status(f"loading scene {scene}, station {station} …")
-        info = show_world(self.server, scene, station)
+        info = show_world(
+            self.server, None if self.cell is None else self.cell.geometry(scene, station)
+        )
         self._clear_capture()
         self.flow.clear()
         self.set_status(

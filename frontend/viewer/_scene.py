@@ -1,21 +1,25 @@
 """What the 3D scene shows of the cell: robot (live and ghost), part, obstacles, captures.
 
 Everything is drawn in the robot base frame of the chosen station (the robot stands at
-the origin). The static scene geometry (part mesh, obstacles) has no REST route, so it is
-read from the simulator's scene files for display only; every action and every measured
-datum (captures, plans, scans, twins) comes over the API.
+the origin). The static scene geometry (part mesh, obstacles) has no REST route, so the
+cell the page was started with provides it (``backend.hardware.CellProvider.geometry``) for
+display only; every action and every measured datum (captures, plans, scans, twins) comes
+over the API.
 """
 
 from __future__ import annotations
 
 import io
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
 from numpy.typing import ArrayLike, NDArray
 
-from backend.core.transforms import quat_wxyz_from_matrix, transform_points
+from backend.core.transforms import quat_wxyz_from_matrix
+
+if TYPE_CHECKING:
+    from backend.hardware import SceneGeometry
 
 HOME_Q = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
 """A neutral UR10e configuration [rad] shown before any capture or scan."""
@@ -78,19 +82,21 @@ def reset_group(server: viser.ViserServer, name: str) -> None:
     server.scene.add_frame(name, show_axes=False)
 
 
-def show_world(server: viser.ViserServer, scene_name: str, station: int) -> dict[str, Any]:
-    """Draw the scene's part and obstacles in station ``station``'s base frame.
+def show_world(server: viser.ViserServer, geometry: SceneGeometry | None) -> dict[str, Any]:
+    """Draw a station's part and obstacles (the cell's ``geometry``, in its base frame).
+
+    Args:
+        server: The viser server.
+        geometry: What the cell gives for the scene and station; None draws nothing (a page
+            started without a cell).
 
     Returns:
         ``{"part_faces": int, "obstacles": [names]}`` for the status line.
     """
-    from sim.scene import load_scene
-    from sim.world import build_world
-
-    world = build_world(load_scene(scene_name))
     reset_group(server, "/world")
-    T_base_cell = world.T_base_cell(station)
-    part = world.part_mesh_in_base(station)
+    if geometry is None:
+        return {"part_faces": 0, "obstacles": []}
+    part = geometry.part
     server.scene.add_mesh_simple(
         "/world/part",
         vertices=np.asarray(part.vertices, dtype=np.float32),
@@ -101,12 +107,11 @@ def show_world(server: viser.ViserServer, scene_name: str, station: int) -> dict
         receive_shadow=False,
     )
     names = []
-    for i, o in enumerate(world.obstacles):
-        v = transform_points(T_base_cell, np.asarray(o.mesh.vertices))
+    for i, o in enumerate(geometry.obstacles):
         server.scene.add_mesh_simple(
             f"/world/obstacles/{i}_{o.name}",
-            vertices=v.astype(np.float32),
-            faces=np.asarray(o.mesh.faces, dtype=np.uint32),
+            vertices=np.asarray(o.vertices, dtype=np.float32),
+            faces=np.asarray(o.faces, dtype=np.uint32),
             color=OBSTACLE_COLOUR,
             opacity=0.35 if o.name == "floor" else 1.0,
             cast_shadow=False,

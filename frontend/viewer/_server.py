@@ -11,6 +11,7 @@ if TYPE_CHECKING:
     import viser
 
     from backend.core.settings import Settings
+    from backend.hardware import CellProvider
 
     from ._app import OperatorApp
 
@@ -53,6 +54,7 @@ def start_viewer(
     *,
     api_url: str | None = None,
     token: str | Callable[[], str] | None = None,
+    cell: CellProvider | None = None,
 ) -> ViewerHandle:
     """Start the 3D operator page on ``settings.viewer_host:viewer_port``; does not block.
 
@@ -65,6 +67,8 @@ def start_viewer(
         api_url: Override of the API address.
         token: The page's own read-only credential when auth is on (a string, or a
             callable giving a fresh one per request).
+        cell: The cell whose part and obstacles the scene draws (the service's own, which
+            the wiring hands over); None draws none.
     """
     import viser
 
@@ -76,7 +80,7 @@ def start_viewer(
         host=settings.viewer_host, port=settings.viewer_port, label="hullscan", verbose=False
     )
     api = ApiClient(base, token=token)
-    app = OperatorApp(server, api)
+    app = OperatorApp(server, api, cell=cell)
     url = f"http://{settings.viewer_host}:{server.get_port()}"
     log.info("operator viewer at %s (API %s)", url, base)
     return ViewerHandle(server=server, app=app, url=url, api_url=base)

@@ -53,6 +53,7 @@ def running_service(settings: Any) -> Iterator[tuple[str, Any]]:
     from backend.api import create_app, viewer_token
     from backend.db.migrate import upgrade
     from frontend.viewer import start_viewer
+    from sim.provider import SimCellProvider
 
     upgrade(settings.resolved_database_url)
     server = uvicorn.Server(
@@ -63,7 +64,7 @@ def running_service(settings: Any) -> Iterator[tuple[str, Any]]:
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     token = (lambda: viewer_token(settings)) if settings.auth_enabled else None
-    viewer = start_viewer(settings, token=token)
+    viewer = start_viewer(settings, token=token, cell=SimCellProvider())
     api_url = f"http://127.0.0.1:{settings.api_port}"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

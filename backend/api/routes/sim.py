@@ -1,4 +1,4 @@
-"""The simulated cell: which scenes exist (captures from it go through ``/captures/simulate``)."""
+"""The cell's scenes (captures from it go through ``/captures/simulate``)."""
 
 from __future__ import annotations
 
@@ -6,16 +6,17 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from ..deps import ServicesDep
+
 router = APIRouter(prefix="/sim", tags=["simulator"])
 
 
 @router.get("/scenes")
-def list_scenes() -> dict[str, Any]:
-    """Built-in scene names with their station counts."""
-    from sim.scene import list_builtin_scenes, load_scene
-
+def list_scenes(services: ServicesDep) -> dict[str, Any]:
+    """The cell's scene names with their part kind and station counts."""
+    cell = services.cell
     data = []
-    for name in list_builtin_scenes():
-        scene = load_scene(name)
-        data.append({"name": name, "part": scene.part.kind, "stations": len(scene.stations)})
+    for name in cell.scenes():
+        info = cell.scene_info(name)
+        data.append({"name": info.name, "part": info.part, "stations": info.stations})
     return {"data": data, "count": len(data)}
