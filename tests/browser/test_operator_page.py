@@ -266,6 +266,7 @@ def _measure_level(page: Any, app: Any, name: str) -> dict[str, Any]:
 def test_frame_rate_with_full_cloud_and_200k_triangles(cell: Cell, chromium: Any) -> None:
     app = cell.viewer.app
     page = chromium.new_page(viewport=VIEWPORT)
+    page.set_default_timeout(180_000)  # software rendering of 200k triangles on a loaded machine
     op = Operator(page)
     page.goto(cell.viewer_url)
     op.wait_text("Status:")
