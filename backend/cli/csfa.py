@@ -85,6 +85,13 @@ def csfa(
         typer.Option("--reference", help="Raster direction X Y Z (Gram–Schmidt reference)."),
     ] = (1.0, 0.0, 0.0),
     seed: Annotated[int, typer.Option("--seed", help="Noise seed.")] = 0,
+    measure_on_move: Annotated[
+        bool,
+        typer.Option(
+            "--measure-on-move/--stop-at-points",
+            help="Read the lasers while moving between neighbours, or stop at every point.",
+        ),
+    ] = True,
 ) -> None:
     """Discover SCENE's reachable surface from one point with the tool's lasers."""
     import numpy as np
@@ -110,6 +117,7 @@ def csfa(
         voxel_m=voxel,
         standoff_m=standoff,
         reference=reference,
+        measure_on_move=measure_on_move,
     )
     try:
         sc = load_scene(scene)

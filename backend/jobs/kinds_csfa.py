@@ -42,6 +42,9 @@ class CsfaParams(BaseModel):
     voxel: float | None = Field(None, gt=0.0, le=0.2, description="Voxel [m]; Eq. 3.11b.")
     standoff: float = Field(0.001, gt=-0.005, lt=0.005, description="Tcp height [m].")
     reference: tuple[Direction, Direction, Direction] = (1.0, 0.0, 0.0)
+    measure_on_move: bool = Field(
+        True, description="Read the lasers on the move between neighbours (else stop at each)."
+    )
     seed: int = 0
 
 
@@ -63,6 +66,7 @@ def csfa_job(ctx: JobContext, params: CsfaParams) -> dict[str, Any]:
         voxel_m=params.voxel,
         standoff_m=params.standoff,
         reference=params.reference,
+        measure_on_move=params.measure_on_move,
     )
     try:
         cell = ctx.cell.csfa_station(

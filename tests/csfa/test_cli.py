@@ -79,8 +79,10 @@ def test_start_off_the_part_is_refused(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_bowl_run_writes_the_documented_directory(tmp_path: Path) -> None:
+@pytest.mark.parametrize("motion", ["--measure-on-move", "--stop-at-points"])
+def test_bowl_run_writes_the_documented_directory(tmp_path: Path, motion: str) -> None:
     code, out = _invoke(
+        motion,
         "--scene",
         "bowl",
         "--start-point",
