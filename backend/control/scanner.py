@@ -16,6 +16,7 @@ free motions built from periods, are :class:`~backend.control.loop.ControlLoop`'
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.core.arrays import F64
-from backend.hardware import RobotStopError
+from backend.hardware import HardwareError, RobotStopError
 from backend.robot import ik_tcp, nearest_solution
 
 from .checkpoint import ResumeFrom, SegmentCheckpoint, segment_standoff_m, segment_starts
@@ -134,7 +135,9 @@ class ContactScanner(ControlLoop):
                     message = f"{message}; then, while retracting: {robot_stop.message}"
         except BaseException:
             if not self._clear:
-                self._safe_retract()
+                # a dead link or a stopped arm: the original error is the one to raise
+                with contextlib.suppress(HardwareError):
+                    self._safe_retract()
             self._collect_shots()
             raise
         else:

@@ -181,7 +181,7 @@ def _open(path: Path) -> Iterator[Any]:
                 f"{str(path)!r} is a folder without metadata.yaml; give its .db3 file",
                 field="recording",
             )
-    elif path.suffix == ".db3":
+    elif path.suffix.lower() == ".db3":
         reader = Sqlite3Reader(path)
     else:
         raise RecordingError(

@@ -16,6 +16,7 @@ imported only here, when called).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 from dataclasses import dataclass
@@ -347,6 +348,8 @@ def connect_ur(
         import rtde_receive
     except ImportError as e:
         raise HardwareError("the UR adapter needs ur_rtde: pip install ur-rtde") from e
+    receive: Any = None
+    control: Any = None
     try:
         receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz)
         if external_control_port is None:
@@ -356,10 +359,20 @@ def connect_ur(
             control = rtde_control.RTDEControlInterface(
                 host, frequency_hz, flags, external_control_port
             )
-    except RuntimeError as e:
-        raise URConnectionError(
-            host,
-            f"the UR controller {host} refused the RTDE session ({e}); is it in "
-            "remote control, with no other RTDE client connected?",
-        ) from e
-    return URRobot(control, receive, host=host, control_period_s=1.0 / frequency_hz, servo=servo)
+        return URRobot(
+            control, receive, host=host, control_period_s=1.0 / frequency_hz, servo=servo
+        )
+    except BaseException as e:
+        # a refused session or an arm found stopped: close what was opened, or the next
+        # connection is refused as a second RTDE client
+        for interface in (control, receive):
+            if interface is not None:
+                with contextlib.suppress(Exception):
+                    interface.disconnect()
+        if isinstance(e, RuntimeError):
+            raise URConnectionError(
+                host,
+                f"the UR controller {host} refused the RTDE session ({e}); is it in "
+                "remote control, with no other RTDE client connected?",
+            ) from e
+        raise

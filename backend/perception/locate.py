@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 
 from backend.core.arrays import F64
 
-from .cloud import PixelCloud
-from .continuation import continues
+from .cloud import PixelCloud, project_to_pixels
+from .continuation import continues, shadowed
 from .errors import LocateError
 
 
@@ -268,9 +268,24 @@ def _joined(
         if k == label:
             continue
         other = np.asarray(labels == k)
-        if continues(part, np.stack([c[other] for c in cloud.xyz], axis=1)):
+        pts = np.stack([c[other] for c in cloud.xyz], axis=1)
+        if continues(part, pts) and shadowed(part, pts, lambda p: _depth_at(cloud, p)):
             mask |= other
     return mask
+
+
+def _depth_at(cloud: PixelCloud, points: F64) -> tuple[F64, F64]:
+    """Depth (K,) of base-frame points along the optical axis and the cloud's measured
+    depth (K,) at their pixels (NaN outside the image or where it has none) [m]."""
+    T = cloud.T_base_camera
+    own = (points - T[:3, 3]) @ T[:3, 2]
+    uv = np.rint(project_to_pixels(cloud, points)).astype(np.int64)
+    H, W = cloud.shape
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H) & (own > 0)
+    seen = np.full(points.shape[0], np.nan)
+    idx = cloud.index[uv[ok, 1], uv[ok, 0]]
+    seen[np.flatnonzero(ok)[idx >= 0]] = cloud.depth[idx[idx >= 0]]
+    return own, seen
 
 
 JOIN_SHADOWED = True
@@ -281,9 +296,14 @@ JOIN_MIN_POINTS = 500
 
 
 def _result(
-    cloud: PixelCloud, labels: NDArray[np.int32], sizes: NDArray[np.int64], label: int
+    cloud: PixelCloud,
+    labels: NDArray[np.int32],
+    sizes: NDArray[np.int64],
+    label: int,
+    *,
+    join: bool = True,
 ) -> LocateResult:
-    mask = _joined(cloud, labels, sizes, label)
+    mask = _joined(cloud, labels, sizes, label) if join else np.asarray(labels == label)
     # The pixels of the part through the index image (-1, no point, reads False).
     img = np.take(np.append(mask, False), cloud.index)
     return LocateResult(mask, labels, label, sizes, img)
@@ -420,4 +440,5 @@ def locate_small(
     labels = np.full(len(cloud), -1, dtype=np.int32)
     labels[sub] = sub_labels
     sizes = _cluster_stats(labels)
-    return _result(cloud, labels, sizes, _choose(cloud, labels, sizes, pick, min_cluster_points))
+    chosen = _choose(cloud, labels, sizes, pick, min_cluster_points)
+    return _result(cloud, labels, sizes, chosen, join=False)

@@ -118,6 +118,9 @@ def test_a_requested_time_picks_the_nearest_complete_pair(
     assert first.time_s == pytest.approx(PERIOD_NS / 1e9, abs=1e-9)
     with pytest.raises(RecordingError, match="lies outside the recording"):
         read_recording(bag, time_s=5.0)
+    upper = bag.with_name("REC.DB3")  # the suffix in capitals, as an upload may name it
+    upper.write_bytes(bag.read_bytes())
+    assert read_recording(upper, time_s=0.06).time_s == frame.time_s
 
 
 def test_topics_are_found_by_kind_under_other_names(original: Original, tmp_path: Path) -> None:

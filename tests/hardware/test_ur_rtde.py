@@ -188,6 +188,44 @@ def test_unreachable_host_is_a_clear_error_quickly(
     assert time.perf_counter() - t0 < 2.0
 
 
+def test_a_robot_found_stopped_at_connect_closes_both_sessions(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """connect_ur against fake ``rtde_control``/``rtde_receive`` modules whose arm is in a
+    protective stop: the stop is raised and both RTDE sessions are closed (left open, the
+    next connection would be refused as a second client)."""
+    import sys
+    import types
+
+    import backend.hardware.ur_rtde as ur
+    from sim.fake_rtde import FakeRTDEControl, FakeRTDEReceive, FakeURController
+
+    controller = FakeURController(build_cell("cfrp_plate", 0).robot)
+    controller.protective_stop()
+    opened: list[Any] = []
+
+    def interface(cls: type) -> Any:
+        def make(*_args: Any) -> Any:
+            opened.append(cls(controller))
+            return opened[-1]
+
+        return make
+
+    control_mod = types.ModuleType("rtde_control")
+    control_mod.RTDEControlInterface = interface(FakeRTDEControl)  # type: ignore[attr-defined]
+    receive_mod = types.ModuleType("rtde_receive")
+    receive_mod.RTDEReceiveInterface = interface(FakeRTDEReceive)  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "rtde_control", control_mod)
+    monkeypatch.setitem(sys.modules, "rtde_receive", receive_mod)
+    with socket.socket() as listener:  # the RTDE port answers
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        monkeypatch.setattr(ur, "RTDE_PORT", int(listener.getsockname()[1]))
+        with pytest.raises(RobotStopError):
+            connect_ur("127.0.0.1", timeout_s=1.0)
+    assert len(opened) == 2 and not controller.connected
+
+
 def test_protective_stop_on_excessive_force_stops_the_scan() -> None:
     """A force spike above the controller's limit: the controller stops the arm, the scan
     ends with the reason and its data, and sends nothing through the stopped arm."""

@@ -78,6 +78,22 @@ def test_a_rail_or_post_in_front_is_not_the_part(width_px: int) -> None:
                 assert (res.image_mask & ~bar).sum() < 0.01 * (~bar).sum()
 
 
+@pytest.mark.parametrize("gap_depth_m", [2.5, 0.0])
+def test_two_pieces_in_one_surface_with_nothing_in_front_are_not_joined(
+    gap_depth_m: float,
+) -> None:
+    """The same surface cut by a strip seen through (the background behind it) or without
+    depth: nothing in front of the gap, so the nearer piece alone is the part."""
+    s = HullScene()
+    c = render(s, eye=(0.5, 0.0, 0.45), target=(1.3, 0.0, 0.35), width=640, height=360)
+    depth = c.depth_m.copy()
+    depth[:, 280:360] = gap_depth_m
+    cloud = backproject(depth, c.K, c.T_base_camera)
+    res = locate_large(cloud)
+    left, right = res.image_mask[:, :280].sum(), res.image_mask[:, 360:].sum()
+    assert min(left, right) == 0 and max(left, right) > 0.9 * 280 * 360
+
+
 def test_small_part_by_ssim() -> None:
     rng = np.random.default_rng(0)
     H, W = 240, 320
